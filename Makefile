@@ -1,0 +1,44 @@
+# fiberhand: the front door. `make demo` and `make test` work on a fresh
+# machine; they install what they need (a venv for the host package, Debian
+# packages through apt-get when missing).
+
+PYTHON ?= python3
+VENV := build/venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: all demo test test-host lint setup clean help
+
+all: test
+
+help:
+	@echo "make demo   - run the main job on the built-in default dataset"
+	@echo "make test   - install what is needed and run every test suite and check"
+	@echo "make setup  - only create build/venv with the host package"
+	@echo "make clean  - remove build/"
+
+setup: $(STAMP)
+
+# The venv is rebuilt when the package's dependencies change.
+$(STAMP): host/pyproject.toml
+	@$(PYTHON) -c "import venv, ensurepip" 2>/dev/null || { \
+	  echo "installing python3-venv"; apt-get update -qq && apt-get install -y -qq python3-venv; }
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e 'host[dev]'
+	@touch $@
+
+demo: $(STAMP)
+	$(VENV)/bin/fiberhand demo --out build/demo
+
+test: test-host lint
+
+test-host: $(STAMP)
+	cd host && ../$(PY) -m pytest
+
+lint: $(STAMP)
+	$(PY) -m ruff check host tools
+	$(PY) -m mypy host/fiberhand tools
+
+clean:
+	rm -rf build
