@@ -188,7 +188,9 @@ class HandShape:
 
 def _rot_zyx(a: float, b: float, c: float) -> FloatArray:
     """Rz(a) @ Ry(b) @ Rx(c)."""
-    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    ca, sa = math.cos(a), math.sin(a)
+    cb, sb = math.cos(b), math.sin(b)
+    cc, sc = math.cos(c), math.sin(c)
     rz = np.array([[ca, -sa, 0.0], [sa, ca, 0.0], [0.0, 0.0, 1.0]])
     ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cc, -sc], [0.0, sc, cc]])
@@ -213,7 +215,10 @@ def scale_hand(hand_length_mm: float, hand_breadth_mm: float | None = None) -> H
     length = float(hand_length_mm)
     if not (50.0 <= length <= 400.0):
         raise ValueError(f"hand_length_mm={length} is outside 50..400 mm")
-    breadth = ANSUR2_BREADTH_TO_LENGTH * length if hand_breadth_mm is None else float(hand_breadth_mm)
+    if hand_breadth_mm is None:
+        breadth = ANSUR2_BREADTH_TO_LENGTH * length
+    else:
+        breadth = float(hand_breadth_mm)
     if not (0.2 * length <= breadth <= 0.8 * length):
         raise ValueError(f"hand_breadth_mm={breadth} is implausible for hand length {length} mm")
 
@@ -233,7 +238,11 @@ def scale_hand(hand_length_mm: float, hand_breadth_mm: float | None = None) -> H
     dy = mcp_y - cmc[:, 1]
     base[1:, 0] = carpal_x + np.sqrt(metacarpal[1:] ** 2 - dy**2)
     base[1:, 1] = mcp_y
-    base[0] = (THUMB_CMC_TO_L[0] * length, THUMB_CMC_Y_TO_BREADTH * breadth, THUMB_CMC_TO_L[2] * length)
+    base[0] = (
+        THUMB_CMC_TO_L[0] * length,
+        THUMB_CMC_Y_TO_BREADTH * breadth,
+        THUMB_CMC_TO_L[2] * length,
+    )
 
     fraction = np.array([LOCATOR_FRACTION[lc.role] for lc in LOCATORS])
     height = length * np.array(

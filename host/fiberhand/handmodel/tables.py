@@ -61,10 +61,10 @@ _SRC_MCP_ABD = _SRC_README + " (MCP abduction about +-20)"
 _SRC_PIP = _SRC_README + " (PIP 0-100, to 110)"
 _SRC_DIP = _SRC_README + " (DIP 0-80, about 10 hyperextension)"
 _SRC_CMC_FLEX = (
-    "chosen: CMC flexion-extension in the plane of the palm; intermetacarpal (MC1-MC2) angle "
-    "from ~0 deg (adducted against the index) to 62.9 deg (mean radial abduction, Barakat, "
-    "Field & Taylor 2013, Hand 8:179) relative to this model's ~43 deg rest angle; "
-    "arc 60 deg vs the 40-50 deg textbook flexion-extension arc"
+    "chosen: CMC flexion-extension roughly parallel to the palm; -20 puts the first metacarpal "
+    "60 deg from the index (mean radial abduction 62.9 deg, Barakat, Field & Taylor 2013, "
+    "Hand 8:179), +40 at its closest approach to the index (24 deg; the flexion plane passes "
+    "palmar of it); arc 60 deg vs the 40-50 deg textbook flexion-extension arc"
 )
 _SRC_CMC_ABD = _SRC_README + " (thumb CMC abduction 0-60; cf. anteposition 61 deg, Barakat 2013)"
 _SRC_THUMB_MCP = _SRC_README + " (thumb MCP 0-55)"
@@ -192,13 +192,14 @@ def neutral_pose() -> FloatArray:
     """A relaxed, slightly flexed right hand at the origin (28,), inside the limits.
 
     Fingers: MCP 20 deg with a small fan (index +5 .. pinky -8 deg abduction),
-    PIP 30, DIP 15 deg; thumb CMC flexion 10, abduction 20, MCP 10, IP 10 deg;
+    PIP 30, DIP 15 deg; thumb CMC flexion 28, abduction 5, MCP 10, IP 10 deg
+    (thumb tip about 50 mm from the index DIP, palmar to it);
     wrist and root at zero. Cost: O(1), allocates one (28,) array.
     """
     theta = np.zeros(N_PARAMETERS)
     r = _RAD
     thumb = DIGIT_PARAMETER_START
-    theta[thumb : thumb + 4] = (10 * r, 20 * r, 10 * r, 10 * r)
+    theta[thumb : thumb + 4] = (28 * r, 5 * r, 10 * r, 10 * r)
     spread = {"index": 5.0, "middle": 0.0, "ring": -4.0, "pinky": -8.0}
     for finger, abd in spread.items():
         i = PARAMETER_INDEX[f"{finger}_mcp_flex"]
@@ -213,7 +214,7 @@ def clamp_to_limits(theta: ArrayLike) -> FloatArray:
     """
     arr = np.asarray(theta, dtype=np.float64)
     if arr.shape[-1] != N_PARAMETERS:
-        raise ValueError(f"theta must have {N_PARAMETERS} entries in its last axis, got {arr.shape}")
+        raise ValueError(f"theta must have {N_PARAMETERS} entries in its last axis: {arr.shape}")
     return np.clip(arr, LOWER_LIMITS, UPPER_LIMITS)
 
 

@@ -1,0 +1,331 @@
+"""Forward kinematics and analytic Jacobians of the hand model.
+
+Chain (DESIGN.md): world <- root translation t <- root rotation
+R_root = Rx(rx) Ry(ry) Rz(rz) (intrinsic X-Y'-Z'') <- wrist_flex (about y)
+<- wrist_dev (about z) <- palm body <- each digit. A digit's base joint sits
+at ``shape.base_mm`` on the palm body with rest rotation B (identity for the
+fingers, ``shape.thumb_rest_rotation`` for the thumb) and is a flexion
+about the local y axis followed by an abduction about the flexed local z
+axis (the Grood-Suntay / ISB order: flexion on the proximal body, abduction
+about the floating axis); the next two joints are flexions about local y.
+Segment k of a digit has its origin at its proximal joint and x along the
+bone, z dorsal:
+
+    R_palm = R_root Ry(wf) Rz(wd)
+    R_0 = R_palm B Ry(q0) Rz(q1),  R_1 = R_0 Ry(q2),  R_2 = R_1 Ry(q3)
+    o_0 = t + R_palm base,  o_{k+1} = o_k + bone_k R_k e_x,  tip = o_2 + bone_2 R_2 e_x
+
+Flexion is positive towards the palm (about +y, turning +x towards -z).
+
+Jacobians use the revolute-joint formula: the column of parameter i for a
+point p on a body moved by joint i is ``a_i x (p - o_i)`` (world joint axis
+a_i through world point o_i), ``a_i`` for the prismatic root translations,
+zero for joints not between the body and the world. The root Euler angles
+are three revolutes about x, Rx(rx) y and Rx(rx) Ry(ry) z, all through t.
+Angular columns (``dR = [w]x R dtheta``) are ``a_i`` for the revolutes of
+the body's chain.
+
+Left hands: the model is a right hand. Mirror at the boundary with
+`mirror_points` (y -> -y) and `mirror_rotation` (M R M, M = diag(1,-1,1)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fiberhand.handmodel.shape import HandShape
+from fiberhand.handmodel.tables import (
+    DIGIT_PARAMETER_START,
+    LANDMARKS,
+    LOCATORS,
+    N_LANDMARKS,
+    N_LOCATORS,
+    N_PARAMETERS,
+    WRIST_DEV_INDEX,
+    WRIST_FLEX_INDEX,
+)
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+MIRROR: FloatArray = np.diag([1.0, -1.0, 1.0])
+MIRROR.setflags(write=False)
+
+_PRISMATIC = np.zeros(N_PARAMETERS, dtype=bool)
+_PRISMATIC[3:6] = True
+_REVOLUTE = ~_PRISMATIC
+
+
+def _body_masks() -> FloatArray:
+    """Parameter mask (n_bodies, 28) of the joints that move each body.
+
+    Body ids: 0 root translation only (the wrist joint centre), 1 palm,
+    2 + 3 d + k for segment k of digit d.
+    """
+    masks = np.zeros((2 + 15, N_PARAMETERS))
+    masks[0, 0:6] = 1.0
+    masks[1, 0:6] = 1.0
+    masks[1, [WRIST_FLEX_INDEX, WRIST_DEV_INDEX]] = 1.0
+    for d in range(5):
+        first = DIGIT_PARAMETER_START + 4 * d
+        for k in range(3):
+            m = masks[1].copy()
+            m[first : first + 2 + k] = 1.0
+            masks[2 + 3 * d + k] = m
+    return masks
+
+
+_BODY_MASKS = _body_masks()
+
+
+def _landmark_body(digit: int, segment: int) -> int:
+    if segment == -1:
+        return 0
+    if segment == 0:
+        return 1
+    return 2 + 3 * digit + segment - 1
+
+
+_LANDMARK_MASK = _BODY_MASKS[[_landmark_body(lm.digit, lm.segment) for lm in LANDMARKS]]
+_LOCATOR_MASK = _BODY_MASKS[[2 + 3 * lc.digit + lc.segment for lc in LOCATORS]]
+_SEGMENT_MASK = _BODY_MASKS[2:].reshape(5, 3, N_PARAMETERS)
+_LOCATOR_DIGIT = np.array([lc.digit for lc in LOCATORS])
+_LOCATOR_SEGMENT = np.array([lc.segment for lc in LOCATORS])
+# Landmark rows 2.. are per-digit points in order; map each to (digit, chain point).
+# chain point 0 = base joint, 1 = end of segment 0, 2 = end of segment 1, 3 = tip.
+_THUMB_CHAIN_POINTS = (1, 2, 3)
+_FINGER_CHAIN_POINTS = (0, 1, 2, 3)
+
+
+def _rot_x(a: FloatArray) -> FloatArray:
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([o, z, z, z, c, -s, z, s, c], axis=-1).reshape(*np.shape(a), 3, 3)
+
+
+def _rot_y(a: FloatArray) -> FloatArray:
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([c, z, s, z, o, z, -s, z, c], axis=-1).reshape(*np.shape(a), 3, 3)
+
+
+def _rot_z(a: FloatArray) -> FloatArray:
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([c, -s, z, s, c, z, z, z, o], axis=-1).reshape(*np.shape(a), 3, 3)
+
+
+def root_rotation(rx: float, ry: float, rz: float) -> FloatArray:
+    """R_root = Rx(rx) Ry(ry) Rz(rz) (intrinsic X-Y'-Z'' Euler angles), (3, 3)."""
+    a = np.array([rx, ry, rz], dtype=np.float64)
+    return np.asarray(_rot_x(a[0]) @ _rot_y(a[1]) @ _rot_z(a[2]))
+
+
+@dataclass(frozen=True)
+class HandPose:
+    """World-frame result of `forward` (mm; rotations map segment to world).
+
+    Fields:
+        landmarks (21, 3), locators (14, 3): LANDMARKS / LOCATORS order.
+        palm_rotation (3, 3), palm_origin (3,): the palm body frame (origin at
+            the wrist joint centre, which is also the root translation).
+        dorsum_rotation (3, 3), dorsum_position (3,): the dorsum frame (the
+            palm rotation at ``shape.dorsum_mm``).
+        segment_rotation (5, 3, 3, 3), segment_origin (5, 3, 3): frame of
+            segment k of digit d ([d, k]); origin at its proximal joint.
+        tips (5, 3): fingertips (end of each distal segment).
+        distal_axis (5, 3): unit vector along each distal phalanx (its x axis).
+        joint_axes (28, 3), joint_origins (28, 3): the world axis and a point
+            on it for every parameter (translation rows: unit axes, origin 0);
+            the Jacobians are built from these.
+    """
+
+    landmarks: FloatArray
+    locators: FloatArray
+    palm_rotation: FloatArray
+    palm_origin: FloatArray
+    dorsum_rotation: FloatArray
+    dorsum_position: FloatArray
+    segment_rotation: FloatArray
+    segment_origin: FloatArray
+    tips: FloatArray
+    distal_axis: FloatArray
+    joint_axes: FloatArray
+    joint_origins: FloatArray
+
+
+@dataclass(frozen=True)
+class HandJacobians:
+    """Derivatives of a `HandPose` w.r.t. the 28 parameters (last axis).
+
+    Fields:
+        landmarks (21, 3, 28), locators (14, 3, 28): point Jacobians.
+        palm_angular (3, 28): w with dR_palm = [w]x R_palm dtheta; the
+            dorsum frame shares it.
+        dorsum_position (3, 28): Jacobian of the dorsum point.
+        segment_angular (5, 3, 3, 28): angular Jacobian of every segment frame.
+        distal_axis (5, 3, 28): Jacobian of the unit distal phalanx axis.
+    """
+
+    landmarks: FloatArray
+    locators: FloatArray
+    palm_angular: FloatArray
+    dorsum_position: FloatArray
+    segment_angular: FloatArray
+    distal_axis: FloatArray
+
+    @property
+    def distal_angular(self) -> FloatArray:
+        """Angular Jacobian of each distal phalanx frame, (5, 3, 28)."""
+        return self.segment_angular[:, 2]
+
+
+def _check_theta(theta: ArrayLike) -> FloatArray:
+    th = np.asarray(theta, dtype=np.float64)
+    if th.shape != (N_PARAMETERS,):
+        raise ValueError(f"theta must have shape ({N_PARAMETERS},), got {th.shape}")
+    return th
+
+
+def forward(shape: HandShape, theta: ArrayLike) -> HandPose:
+    """Forward kinematics of one pose.
+
+    ``theta`` (28,) in PARAMETERS order (radians, mm). Limits are not
+    applied (see `clamp_to_limits`). Cost: about 40 small numpy calls,
+    O(1) work, batched over the five digits; allocates the outputs.
+    """
+    th = _check_theta(theta)
+    t = th[3:6]
+    rx, ry, rz = _rot_x(th[0]), _rot_y(th[1]), _rot_z(th[2])
+    r_x = rx
+    r_xy = rx @ ry
+    r_root = r_xy @ rz
+    r_wf = r_root @ _rot_y(th[WRIST_FLEX_INDEX])
+    r_palm = r_wf @ _rot_z(th[WRIST_DEV_INDEX])
+
+    axes = np.zeros((N_PARAMETERS, 3))
+    origins = np.zeros((N_PARAMETERS, 3))
+    axes[0] = (1.0, 0.0, 0.0)
+    axes[1] = r_x[:, 1]
+    axes[2] = r_xy[:, 2]
+    axes[3:6] = np.eye(3)
+    axes[WRIST_FLEX_INDEX] = r_root[:, 1]
+    axes[WRIST_DEV_INDEX] = r_wf[:, 2]
+    origins[[0, 1, 2, WRIST_FLEX_INDEX, WRIST_DEV_INDEX]] = t
+
+    q = th[DIGIT_PARAMETER_START : DIGIT_PARAMETER_START + 20].reshape(5, 4)
+    r_base = np.broadcast_to(r_palm, (5, 3, 3)).copy()
+    r_base[0] = r_palm @ shape.thumb_rest_rotation
+    o0 = t + shape.base_mm @ r_palm.T
+    r_flex = r_base @ _rot_y(q[:, 0])
+    r0 = r_flex @ _rot_z(q[:, 1])
+    bone = shape.bone_mm
+    o1 = o0 + bone[:, 0:1] * r0[:, :, 0]
+    r1 = r0 @ _rot_y(q[:, 2])
+    o2 = o1 + bone[:, 1:2] * r1[:, :, 0]
+    r2 = r1 @ _rot_y(q[:, 3])
+    tips = o2 + bone[:, 2:3] * r2[:, :, 0]
+
+    digit_axes = np.stack([r_base[:, :, 1], r_flex[:, :, 2], r0[:, :, 1], r1[:, :, 1]], axis=1)
+    digit_origins = np.stack([o0, o0, o1, o2], axis=1)
+    axes[DIGIT_PARAMETER_START : DIGIT_PARAMETER_START + 20] = digit_axes.reshape(20, 3)
+    origins[DIGIT_PARAMETER_START : DIGIT_PARAMETER_START + 20] = digit_origins.reshape(20, 3)
+
+    seg_rot = np.stack([r0, r1, r2], axis=1)  # (5, 3, 3, 3)
+    seg_org = np.stack([o0, o1, o2], axis=1)  # (5, 3, 3)
+    chain = np.stack([o0, o1, o2, tips], axis=1)  # (5, 4, 3)
+
+    landmarks = np.empty((N_LANDMARKS, 3))
+    landmarks[0] = t
+    landmarks[1] = t + r_palm @ shape.palm_centre_mm
+    landmarks[2:5] = chain[0, list(_THUMB_CHAIN_POINTS)]
+    landmarks[5:] = chain[1:, list(_FINGER_CHAIN_POINTS)].reshape(16, 3)
+
+    rot = seg_rot[_LOCATOR_DIGIT, _LOCATOR_SEGMENT]  # (14, 3, 3)
+    local = np.zeros((N_LOCATORS, 3))
+    local[:, 0] = shape.locator_fraction * bone[_LOCATOR_DIGIT, _LOCATOR_SEGMENT]
+    local[:, 2] = shape.locator_height_mm
+    locators = seg_org[_LOCATOR_DIGIT, _LOCATOR_SEGMENT] + np.einsum("nij,nj->ni", rot, local)
+
+    return HandPose(
+        landmarks=landmarks,
+        locators=locators,
+        palm_rotation=r_palm,
+        palm_origin=t.copy(),
+        dorsum_rotation=r_palm,
+        dorsum_position=t + r_palm @ shape.dorsum_mm,
+        segment_rotation=seg_rot,
+        segment_origin=seg_org,
+        tips=tips,
+        distal_axis=r2[:, :, 0].copy(),
+        joint_axes=axes,
+        joint_origins=origins,
+    )
+
+
+def _points_jacobian(pose: HandPose, points: FloatArray, masks: FloatArray) -> FloatArray:
+    """(N, 3, 28) Jacobian of world points fixed to the bodies whose masks are given."""
+    lever = points[:, None, :] - pose.joint_origins[None, :, :]  # (N, 28, 3)
+    cols = np.cross(pose.joint_axes[None, :, :], lever)
+    cols[:, _PRISMATIC] = pose.joint_axes[_PRISMATIC]
+    cols *= masks[:, :, None]
+    return np.asarray(cols.transpose(0, 2, 1))
+
+
+def jacobians(shape: HandShape, theta: ArrayLike, pose: HandPose | None = None) -> HandJacobians:
+    """Analytic Jacobians of every output of `forward` that the IK uses.
+
+    Pass ``pose = forward(shape, theta)`` to skip recomputing it. Cost: one
+    batched cross product over 36 points x 28 joints plus small products;
+    allocates the outputs (about 30 kB).
+    """
+    if pose is None:
+        pose = forward(shape, theta)
+    j_lm = _points_jacobian(pose, pose.landmarks, _LANDMARK_MASK)
+    j_lc = _points_jacobian(pose, pose.locators, _LOCATOR_MASK)
+    j_dorsum = _points_jacobian(pose, pose.dorsum_position[None, :], _BODY_MASKS[1:2])[0]
+
+    rev_axes = pose.joint_axes * _REVOLUTE[:, None]  # (28, 3)
+    palm_ang = (rev_axes * _BODY_MASKS[1][:, None]).T
+    seg_ang = np.einsum("dkp,pi->dkip", _SEGMENT_MASK, rev_axes)  # (5, 3, 3, 28)
+    # d(u) = w x u for a body-fixed unit vector u.
+    w = seg_ang[:, 2]  # (5, 3, 28)
+    u = pose.distal_axis[:, :, None]  # (5, 3, 1)
+    axis_j = np.cross(w, u, axisa=1, axisb=1, axisc=1)
+    return HandJacobians(
+        landmarks=j_lm,
+        locators=j_lc,
+        palm_angular=np.asarray(palm_ang),
+        dorsum_position=j_dorsum,
+        segment_angular=np.asarray(seg_ang),
+        distal_axis=np.asarray(axis_j),
+    )
+
+
+def point_jacobians(shape: HandShape, theta: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Jacobians of the landmarks (21, 3, 28) and locators (14, 3, 28) at ``theta``.
+
+    Cost: one `forward` plus one `jacobians`; use `forward_and_jacobians` in
+    loops that also need the pose.
+    """
+    jac = jacobians(shape, theta)
+    return jac.landmarks, jac.locators
+
+
+def forward_and_jacobians(shape: HandShape, theta: ArrayLike) -> tuple[HandPose, HandJacobians]:
+    """`forward` and `jacobians` sharing one kinematics evaluation."""
+    pose = forward(shape, theta)
+    return pose, jacobians(shape, theta, pose)
+
+
+def mirror_points(points: ArrayLike) -> FloatArray:
+    """Mirror points (..., 3) between a left and a right hand: y -> -y."""
+    return np.asarray(np.asarray(points, dtype=np.float64) * np.array([1.0, -1.0, 1.0]))
+
+
+def mirror_rotation(rotation: ArrayLike) -> FloatArray:
+    """Mirror rotations (..., 3, 3) between a left and a right hand: M R M, M = diag(1,-1,1)."""
+    return np.asarray(MIRROR @ np.asarray(rotation, dtype=np.float64) @ MIRROR)
