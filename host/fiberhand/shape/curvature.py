@@ -92,7 +92,7 @@ def _lsq(angles: tuple[float, ...], offset_mm: float) -> FloatArray:
     if s[-1] < 1e-9 * s[0]:
         raise ValueError(f"core angles {np.degrees(angles)} deg cannot resolve 2D curvature "
                          "(cores collinear with the axis)")
-    p = np.linalg.pinv(a)
+    p: FloatArray = np.linalg.pinv(a).astype(np.float64)
     p.setflags(write=False)
     return p
 
@@ -104,7 +104,8 @@ def _check_wavelengths(wavelengths_pm: ArrayLike, fiber: FiberSpec) -> FloatArra
     lam = raw.astype(np.float64)
     expected = (3, fiber.n_gratings)
     if lam.shape != expected:
-        raise ValueError(f"wavelengths_pm must have shape {expected} [core, grating], got {lam.shape}")
+        raise ValueError(f"wavelengths_pm must have shape {expected} [core, grating], "
+                         f"got {lam.shape}")
     if np.any(np.isinf(lam)):
         raise ValueError("wavelengths_pm contains +-inf; mark a lost peak with NaN instead")
     nominal = fiber.bragg_nominal_pm

@@ -16,6 +16,7 @@ only decides what to do with lost peaks:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -82,6 +83,16 @@ def missing_policy(missing: ArrayLike) -> str | None:
     return None
 
 
+@lru_cache(maxsize=256)
+def _fill_matrix(knots_mm: tuple[float, ...], missing: tuple[bool, ...]) -> FloatArray:
+    """Spline through the valid gratings, evaluated at the missing ones (cached per mask)."""
+    s = np.array(knots_mm)
+    m = np.array(missing)
+    w = spline_matrix(s[~m], s[m])
+    w.setflags(write=False)
+    return w
+
+
 def reconstruct_shape(wavelengths_pm: ArrayLike, fiber: FiberSpec, *,
                       with_frames: bool = False) -> ShapeResult:
     """Reconstruct one fiber's shape from its Bragg wavelengths.
@@ -117,8 +128,8 @@ def reconstruct_shape(wavelengths_pm: ArrayLike, fiber: FiberSpec, *,
         if reason is not None:
             return ShapeResult("failed", reason, None, None, grating_k,
                                solved.common_mode_strain, missing)
-        s = fiber.grating_arclength_mm
-        fill = spline_matrix(s[~missing], s[missing])
+        fill = _fill_matrix(tuple(float(v) for v in fiber.grating_arclength_mm),
+                            tuple(bool(v) for v in missing))
         grating_k[missing] = fill @ grating_k[~missing]
         status = "interpolated"
         message = "interpolated missing grating(s) " + ", ".join(
