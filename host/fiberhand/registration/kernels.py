@@ -8,6 +8,8 @@ per-frame decisions (search window, resets) live in ``tracker.py``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import make_interp_spline
@@ -181,22 +183,30 @@ def curvature_match_cost(
     return np.asarray(np.sqrt(np.mean(diff * diff, axis=1)), dtype=np.float64)
 
 
-def relative_minima(cost: ArrayLike) -> IntArray:
+def relative_minima(
+    cost: ArrayLike, left: float | None = None, right: float | None = None
+) -> IntArray:
     """Indices k of the relative minima of a 1-D cost curve, ascending.
 
-    An interior sample is a relative minimum when it is <= both neighbours
-    and < at least one of them (so a flat plateau's edges count, a perfectly
-    flat run does not). The two end samples have only one neighbour and are
-    never relative minima. If there is none, the result is the single index
-    of the (first) global minimum.
+    A sample is a relative minimum when it is <= both neighbours and < at
+    least one of them (so a plateau's edges count, a perfectly flat run
+    does not). ``left`` / ``right`` are the values just beyond the two ends
+    (c at lo - 1 and hi + 1); without them (None) an end sample has only
+    one neighbour and is never a relative minimum. If there is no relative
+    minimum, the result is the single index of the (first) global minimum
+    of ``cost``.
+
+    Cost: O(len(cost)) comparisons.
     """
     c = np.asarray(cost, dtype=np.float64)
     if c.ndim != 1 or c.size == 0:
         raise ValueError("cost must be a non-empty 1-D array")
-    if c.size >= 3:
-        mid, left, right = c[1:-1], c[:-2], c[2:]
-        mask = (mid <= left) & (mid <= right) & ((mid < left) | (mid < right))
-        idx = np.flatnonzero(mask) + 1
-        if idx.size:
-            return idx.astype(np.int64)
+    lft = math.nan if left is None else float(left)  # NaN compares false: never a minimum
+    rgt = math.nan if right is None else float(right)
+    padded = np.concatenate([[lft], c, [rgt]])
+    mid, lo_n, hi_n = padded[1:-1], padded[:-2], padded[2:]
+    mask = (mid <= lo_n) & (mid <= hi_n) & ((mid < lo_n) | (mid < hi_n))
+    idx = np.flatnonzero(mask)
+    if idx.size:
+        return idx.astype(np.int64)
     return np.array([int(np.argmin(c))], dtype=np.int64)

@@ -140,8 +140,16 @@ def register_fiber(
 
     fiber_up = upsample(p, m)
     kappa_f = discrete_curvature(fiber_up)
-    cost = curvature_match_cost(kappa_f, table.curvature_per_mm, lo, hi)
-    candidates = relative_minima(cost) + lo
+    # Relative minima are a local property of c(j): the range's end samples are
+    # judged against c just outside the range (j = lo - 1, hi + 1) where the
+    # fiber has it, and against +inf beyond the fiber's ends. Candidates stay
+    # inside the range.
+    ext_lo, ext_hi = max(lo - 1, 0), min(hi + 1, n_up - n_t)
+    cost_ext = curvature_match_cost(kappa_f, table.curvature_per_mm, ext_lo, ext_hi)
+    cost = cost_ext[lo - ext_lo : lo - ext_lo + hi - lo + 1]
+    left = float(cost_ext[0]) if ext_lo < lo else math.inf
+    right = float(cost_ext[-1]) if ext_hi > hi else math.inf
+    candidates = relative_minima(cost, left, right) + lo
     ssr = np.empty(candidates.size)
     best = -1
     best_fit: tuple[FloatArray, FloatArray, float] | None = None

@@ -1,0 +1,56 @@
+"""Tests of the fiber routing geometry against the hand model it follows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.glove import load_glove
+from fiberhand.handmodel import DIGITS, LOCATOR_INDEX, forward, neutral_pose, scale_hand
+
+
+@pytest.fixture(scope="module")
+def posed():  # type: ignore[no-untyped-def]
+    glove = load_glove()
+    p = glove.hub.placement
+    shape = scale_hand(p.reference_hand_length_mm, p.reference_hand_breadth_mm)
+    theta = root_for_placement(p, neutral_pose())
+    return glove, forward(shape, theta)
+
+
+def test_root_puts_the_palm_on_the_placement(posed) -> None:  # type: ignore[no-untyped-def]
+    glove, pose = posed
+    p = glove.hub.placement
+    # p_palm = R p_hub + t  <=>  the palm frame in the hub frame is (R^T, -R^T t).
+    assert np.allclose(pose.palm_rotation, p.rotation.T, atol=1e-12)
+    assert np.allclose(pose.palm_origin, -p.rotation.T @ p.translation_mm, atol=1e-9)
+
+
+@pytest.mark.parametrize("digit", DIGITS)
+def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:  # type: ignore[no-untyped-def]
+    glove, pose = posed
+    route = route_fiber(pose, digit, glove.tunnel(digit), glove.fiber)
+    x = route.points_mm
+    assert x.shape == (glove.fiber.n_points, 3)
+    assert np.allclose(np.linalg.norm(np.diff(x, axis=0), axis=1), 1.0, atol=2e-3)
+    # Distal grating on the distal locator, distal direction along the bone.
+    d = DIGITS.index(digit)
+    assert np.allclose(x[-1], pose.locators[LOCATOR_INDEX[f"{digit}_distal"]], atol=1e-9)
+    direction = (x[-1] - x[-6]) / np.linalg.norm(x[-1] - x[-6])
+    assert np.allclose(direction, pose.distal_axis[d], atol=1e-9)
+    # Every loop lies on the fiber (within the chord of the 1 mm sampling).
+    names = [f"{digit}_intermediate"] + ([] if digit == "thumb" else [f"{digit}_proximal"])
+    for name in names:
+        gap = np.min(np.linalg.norm(x - pose.locators[LOCATOR_INDEX[name]], axis=1))
+        assert gap < 0.5 + 1e-6
+    # The tunnel points lie on the fiber, and the reported start index is where it begins.
+    tunnel = glove.tunnel(digit).points_mm
+    j = route.tunnel_start_mm
+    assert route.complete and glove.tunnel(digit).search_range[0] <= j <= glove.tunnel(digit).search_range[1]
+    i0 = int(np.floor(j))
+    frac = j - i0
+    at_start = (1 - frac) * x[i0] + frac * x[i0 + 1]
+    assert np.linalg.norm(at_start - tunnel[0]) < 0.01
+    for p in tunnel[:: max(len(tunnel) // 8, 1)]:
+        assert np.min(np.linalg.norm(x - p, axis=1)) < 0.5 + 1e-6

@@ -1,0 +1,148 @@
+"""Per-frame orchestration of the registration: search window and resets.
+
+The paper narrows the search "to a window around the previous frame's best
+index when available" and resets that temporal state after a timestamp gap
+of more than 0.5 s. This file holds only those decisions; the maths is in
+``register.py`` and ``kernels.py``.
+
+Default window half-width: ``MAX_SLIDE_MM_PER_FRAME = 8`` mm of fiber slide
+per frame (24 upsampled samples at x3). The fiber slides through its tunnel
+by the change of its dorsal path length over the MCP, PIP and DIP joints,
+about ``10 th_MCP + 7 th_PIP + 5 th_DIP`` mm (th in rad; ~36 mm over full
+flexion). Applied to the Leap recordings in ``shared/data/motion/leap`` (37
+to 116 fps, grabs, taps, claps) that estimate moves at <= 96 mm/s in 99 %
+of frames and <= 400 mm/s (6.7 mm per 60 Hz frame) in 99.9 %; 8 mm per
+frame (480 mm/s) covers that with margin. Wider costs little (the window is
+a slice of the cost curve) but admits more spurious relative minima.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from numpy.typing import ArrayLike
+
+from fiberhand.registration.register import RegistrationResult, failed_result, register_fiber
+from fiberhand.registration.tables import TunnelTable
+
+MAX_SLIDE_MM_PER_FRAME = 8.0
+RESET_GAP_S = 0.5  # paper: reset the temporal state after a timestamp gap > 0.5 s
+
+
+def default_window_half_width(multiplier: int) -> int:
+    """Window half-width in upsampled samples: ceil(MAX_SLIDE_MM_PER_FRAME * multiplier)."""
+    return math.ceil(MAX_SLIDE_MM_PER_FRAME * multiplier)
+
+
+@dataclass
+class RegistrarCounters:
+    """Monotonic event counters of one :class:`FiberRegistrar` (never decremented).
+
+    ``frames``: calls to register; ``full_searches`` / ``windowed_searches``:
+    which range was searched; ``failures``: frames whose status was
+    "failed" (each also clears the temporal state); ``resets_gap``: resets
+    because more than ``reset_gap_s`` passed since the previous result;
+    ``resets_time_backwards``: resets because the timestamp went backwards.
+    """
+
+    frames: int = 0
+    full_searches: int = 0
+    windowed_searches: int = 0
+    failures: int = 0
+    resets_gap: int = 0
+    resets_time_backwards: int = 0
+
+
+class FiberRegistrar:
+    """Registers successive frames of one fiber, narrowing the search in time.
+
+    With a previous successful result no more than ``reset_gap_s`` old, the
+    search is the window ``[j_prev - w, j_prev + w]`` (``w`` =
+    ``window_half_width`` upsampled samples; default
+    :func:`default_window_half_width`) clipped to the digit's search range;
+    otherwise it is the full range. The temporal state (previous index and
+    timestamp) is dropped after a gap > ``reset_gap_s``, after the time
+    goes backwards, and after a failed frame.
+
+    Note: the window is fixed, not scaled with the gap: a frame arriving
+    after several dropped frames (but within ``reset_gap_s``) searches the
+    same +-w samples.
+    """
+
+    def __init__(
+        self,
+        table: TunnelTable,
+        window_half_width: int | None = None,
+        reset_gap_s: float = RESET_GAP_S,
+    ) -> None:
+        if window_half_width is None:
+            window_half_width = default_window_half_width(table.multiplier)
+        if window_half_width < 1:
+            raise ValueError(f"window_half_width must be >= 1, got {window_half_width}")
+        if not reset_gap_s > 0.0:
+            raise ValueError(f"reset_gap_s must be positive, got {reset_gap_s}")
+        self.table = table
+        self.window_half_width = int(window_half_width)
+        self.reset_gap_s = float(reset_gap_s)
+        self.counters = RegistrarCounters()
+        self._prev_index: int | None = None
+        self._prev_time_s = math.nan
+
+    @property
+    def previous_index(self) -> int | None:
+        """The previous frame's best start index (upsampled), or None after a reset."""
+        return self._prev_index
+
+    def reset(self) -> None:
+        """Drop the temporal state; the next frame does a full search."""
+        self._prev_index = None
+        self._prev_time_s = math.nan
+
+    def next_window(self, timestamp_s: float) -> tuple[int, int] | None:
+        """The window the next frame at ``timestamp_s`` would search (None = full range).
+
+        Pure: does not change the state or the counters.
+        """
+        if self._prev_index is None:
+            return None
+        dt = timestamp_s - self._prev_time_s
+        if dt < 0.0 or dt > self.reset_gap_s:
+            return None
+        lo, hi = self.table.search_range
+        w = self.window_half_width
+        return max(lo, self._prev_index - w), min(hi, self._prev_index + w)
+
+    def register(self, points: ArrayLike, timestamp_s: float) -> RegistrationResult:
+        """Register one frame taken at ``timestamp_s`` (seconds, any epoch).
+
+        Cost: one :func:`register_fiber` over the window or the full range.
+        """
+        c = self.counters
+        c.frames += 1
+        t = float(timestamp_s)
+        if not math.isfinite(t):
+            self.reset()
+            c.failures += 1
+            return failed_result(f"timestamp {timestamp_s!r} is not finite")
+        if self._prev_index is not None:
+            dt = t - self._prev_time_s
+            if dt < 0.0:
+                c.resets_time_backwards += 1
+                self.reset()
+            elif dt > self.reset_gap_s:
+                c.resets_gap += 1
+                self.reset()
+        window = self.next_window(t)
+        if window is None:
+            c.full_searches += 1
+        else:
+            c.windowed_searches += 1
+        result = register_fiber(points, self.table, window)
+        if result.ok:
+            self._prev_index = result.start_index
+            self._prev_time_s = t
+        else:
+            c.failures += 1
+            self.reset()
+        return result
