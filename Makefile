@@ -37,7 +37,7 @@ test-host: $(STAMP)
 	cd host && ../$(PY) -m pytest
 
 lint: $(STAMP)
-	$(PY) -m ruff check host tools
+	$(PY) -m ruff check --config host/pyproject.toml host tools
 	$(PY) -m mypy host/fiberhand tools
 
 clean:

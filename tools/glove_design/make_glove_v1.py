@@ -14,16 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
+from fiberhand.glove.description import DIGITS, canonical_checksum
 from scipy.interpolate import CubicSpline
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "host"))
-from fiberhand.glove.description import DIGITS, canonical_checksum  # noqa: E402
-
 OUT = ROOT / "host" / "fiberhand" / "glove" / "glove_v1.json"
 
 # Reference hand the hub placement is designed for (large glove size;
@@ -80,7 +77,6 @@ TUNNEL_DESIGN = {
 }
 
 
-
 # The tunnels must bend gently enough that no grating inside the hub leaves its
 # interrogator window: a 1.4 nm window at 1.21 pm/ue allows about 1150 ue,
 # i.e. a curvature of 1150e-6 / 0.035 mm = 0.033 /mm; keep a margin for
@@ -103,7 +99,13 @@ GLOVE_HAND_LENGTHS_MM = (195.0, 220.0)  # large / XL
 # Fiber drawn out of the hub at full flexion: the dorsal fiber rides about
 # 9 mm above the joint axes, and MCP + PIP + DIP flex up to about 4.5 rad
 # (thumb CMC + MCP + IP about 3 rad).
-FLEXION_SLIDE_MM = {"thumb": 30.0, "index": 40.0, "middle": 40.0, "ring": 40.0, "pinky": 40.0}
+FLEXION_SLIDE_MM = {
+    "thumb": 30.0,
+    "index": 40.0,
+    "middle": 40.0,
+    "ring": 40.0,
+    "pinky": 40.0,
+}
 SEARCH_MARGIN_MM = 5.0
 
 FIBER = {
@@ -126,8 +128,9 @@ SOURCES = {
     "confirm against the fibre's certificate, which the calibration record carries per glove.",
     "fiber.gratings": "Paper, Fiber Optic Sensors: 26 FBGs per core at 1 cm, from 1 cm off the "
     "distal tip, 3 nm apart over 1511-1587 nm.",
-    "fiber.strain_gauge_factor": "1 - p_e with effective photo-elastic coefficient p_e = 0.22 for "
-    "silica: 0.78 x 1550 nm = 1.21 pm per microstrain (Othonos & Kalli, Fiber Bragg Gratings, 1999).",
+    "fiber.strain_gauge_factor": "1 - p_e with effective photo-elastic coefficient p_e = 0.22 "
+    "for silica: 0.78 x 1550 nm = 1.21 pm per microstrain "
+    "(Othonos & Kalli, Fiber Bragg Gratings, 1999).",
     "fiber.thermal_coeff_per_k": "alpha + xi = 0.55e-6 + 6.15e-6 per K for silica: about 10.4 pm/K "
     "at 1550 nm (Othonos & Kalli 1999); common mode across cores.",
     "fiber.channel_half_width_pm": "Interrogator window per grating: 3 nm spacing less a 0.2 nm "
@@ -142,7 +145,9 @@ def tunnel_points(digit: str, stack_index: int) -> np.ndarray:
     d = TUNNEL_DESIGN[digit]
     outlet = OUTLET_MM + np.array([0.0, 0.0, OUTLET_PITCH_MM * (stack_index - 2)])
     knots = np.vstack([outlet, np.array(d["via"]), np.array(d["entrance"])])
-    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))])
+    chord = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))]
+    )
     # Clamped ends: the tunnel leaves along the outlet direction and enters
     # along the digit's direction (outlet -> entrance order, so the outlet
     # tangent points into the hub).
@@ -151,7 +156,9 @@ def tunnel_points(digit: str, stack_index: int) -> np.ndarray:
     spline = CubicSpline(chord, knots, bc_type=((1, t_out), (1, t_in)))
     u = np.linspace(0.0, chord[-1], 20001)
     dense = spline(u)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    arc = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))]
+    )
     n = int(np.floor(arc[-1]))
     s = np.arange(n + 1, dtype=np.float64)
     return np.column_stack([np.interp(s, arc, dense[:, k]) for k in range(3)])
@@ -169,9 +176,11 @@ def search_range(digit: str, n_tunnel: int, n_fiber: int) -> list[int]:
     last = n_fiber - 1
     # Entrance index on the fiber = last - path length; start j = entrance - (n_tunnel - 1).
     short_path = ratio * GLOVE_HAND_LENGTHS_MM[0] - SEARCH_MARGIN_MM
-    long_path = ratio * GLOVE_HAND_LENGTHS_MM[1] + FLEXION_SLIDE_MM[digit] + SEARCH_MARGIN_MM
-    hi = int(round(last - short_path - (n_tunnel - 1)))
-    lo = int(round(last - long_path - (n_tunnel - 1)))
+    long_path = (
+        ratio * GLOVE_HAND_LENGTHS_MM[1] + FLEXION_SLIDE_MM[digit] + SEARCH_MARGIN_MM
+    )
+    hi = round(last - short_path - (n_tunnel - 1))
+    lo = round(last - long_path - (n_tunnel - 1))
     lo = max(lo, 0)
     hi = min(hi, n_fiber - n_tunnel)
     if lo >= hi:
@@ -186,8 +195,10 @@ def build_document() -> dict:
         pts = tunnel_points(digit, i)
         k = curvature(pts)
         if k.max() > MAX_TUNNEL_CURVATURE_PER_MM:
-            raise SystemExit(f"{digit}: bend radius {1 / k.max():.1f} mm is below the "
-                             f"{1 / MAX_TUNNEL_CURVATURE_PER_MM:.0f} mm limit")
+            raise SystemExit(
+                f"{digit}: bend radius {1 / k.max():.1f} mm is below the "
+                f"{1 / MAX_TUNNEL_CURVATURE_PER_MM:.0f} mm limit"
+            )
         all_points[digit] = pts
         tunnels[digit] = {
             "points_mm": [[round(float(v), 6) for v in p] for p in pts],
@@ -200,16 +211,32 @@ def build_document() -> dict:
     for a in DIGITS:
         for b in DIGITS:
             if a < b:
-                gap = np.min(np.linalg.norm(all_points[a][:, None] - all_points[b][None], axis=2))
+                gap = np.min(
+                    np.linalg.norm(all_points[a][:, None] - all_points[b][None], axis=2)
+                )
                 if gap < 1.2:
                     raise SystemExit(f"tunnels {a} and {b} come within {gap:.2f} mm")
 
     markers = [
-        {"name": f"hub_{d}_entrance", "position_mm": [round(float(v), 6) for v in all_points[d][-1] + [0, 0, 6.0]]}
+        {
+            "name": f"hub_{d}_entrance",
+            "position_mm": [
+                round(float(v), 6) for v in all_points[d][-1] + [0, 0, 6.0]
+            ],
+        }
         for d in DIGITS
     ]
     for name, dx in (("hub_outlet_proximal", -4.0), ("hub_outlet_distal", 10.0)):
-        markers.append({"name": name, "position_mm": [OUTLET_MM[0] + dx, OUTLET_MM[1] + 2.0, OUTLET_MM[2] + 12.0]})
+        markers.append(
+            {
+                "name": name,
+                "position_mm": [
+                    OUTLET_MM[0] + dx,
+                    OUTLET_MM[1] + 2.0,
+                    OUTLET_MM[2] + 12.0,
+                ],
+            }
+        )
 
     half = np.radians(HUB_PITCH_DEG) / 2.0
     document = {
@@ -245,7 +272,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     document = build_document()
     args.out.write_text(render(document), encoding="utf-8")
-    summary = ", ".join(f"{d} {len(t['points_mm'])} mm {t['search_range']}" for d, t in document["hub"]["tunnels"].items())
+    summary = ", ".join(
+        f"{d} {len(t['points_mm'])} mm {t['search_range']}"
+        for d, t in document["hub"]["tunnels"].items()
+    )
     print(f"wrote {args.out} ({summary})")
     return 0
 

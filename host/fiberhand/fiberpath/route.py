@@ -84,7 +84,9 @@ def route_fiber(pose: HandPose, digit: str, tunnel: TunnelSpec, fiber: FiberSpec
 
     # Tunnel interpolant, parametrised by arc position from its outlet end.
     tunnel_pts = tunnel.points_mm
-    s_tunnel = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tunnel_pts, axis=0), axis=1))])
+    s_tunnel = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(tunnel_pts, axis=0), axis=1))]
+    )
     tunnel_curve = CubicSpline(s_tunnel, tunnel_pts)
     entrance = tunnel_pts[-1]
     entrance_dir = _unit(tunnel_curve(s_tunnel[-1], 1))
@@ -108,7 +110,9 @@ def route_fiber(pose: HandPose, digit: str, tunnel: TunnelSpec, fiber: FiberSpec
     samples = np.column_stack([np.interp(from_distal, arc, dense[:, k]) for k in range(3)])
     points = samples[::-1].copy()
     # Arc position of the outlet from the distal grating, then in index units.
-    outlet_arc = _arc_length(before_tunnel) + _arc_length(np.vstack([before_tunnel[-1:], inside, beyond[:1]]))
+    outlet_arc = _arc_length(before_tunnel) + _arc_length(
+        np.vstack([before_tunnel[-1:], inside, beyond[:1]])
+    )
     tunnel_start = (fiber.length_mm - outlet_arc) / fiber.spacing_mm
     return FiberRoute(points, float(tunnel_start), bool(tunnel_start >= 0.0))
 

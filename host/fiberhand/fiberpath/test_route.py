@@ -47,7 +47,10 @@ def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:  # ty
     # The tunnel points lie on the fiber, and the reported start index is where it begins.
     tunnel = glove.tunnel(digit).points_mm
     j = route.tunnel_start_mm
-    assert route.complete and glove.tunnel(digit).search_range[0] <= j <= glove.tunnel(digit).search_range[1]
+    assert (
+        route.complete
+        and glove.tunnel(digit).search_range[0] <= j <= glove.tunnel(digit).search_range[1]
+    )
     i0 = int(np.floor(j))
     frac = j - i0
     at_start = (1 - frac) * x[i0] + frac * x[i0 + 1]

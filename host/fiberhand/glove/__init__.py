@@ -14,6 +14,14 @@ from fiberhand.glove.description import (
 )
 
 __all__ = [
-    "DIGITS", "FiberSpec", "Glove", "GloveFormatError", "HubPlacement", "HubSpec",
-    "TunnelSpec", "load_glove", "mirror_glove", "parse_glove",
+    "DIGITS",
+    "FiberSpec",
+    "Glove",
+    "GloveFormatError",
+    "HubPlacement",
+    "HubSpec",
+    "TunnelSpec",
+    "load_glove",
+    "mirror_glove",
+    "parse_glove",
 ]

@@ -175,12 +175,17 @@ def parse_glove(document: Any, origin: str = "<glove>") -> Glove:
     version = r.string(document, "version")
     major = version.split(".")[0]
     if not major.isdigit() or int(major) != SUPPORTED_MAJOR:
-        raise r.error("version", f"major version {major!r} is not supported (need {SUPPORTED_MAJOR})")
+        raise r.error(
+            "version", f"major version {major!r} is not supported (need {SUPPORTED_MAJOR})"
+        )
     stored = r.string(document, "checksum")
     actual = canonical_checksum(document)
     if stored != actual:
-        raise r.error("checksum", f"stored {stored[:12]}... but content hashes to {actual[:12]}...; "
-                      "the file was edited without regenerating it")
+        raise r.error(
+            "checksum",
+            f"stored {stored[:12]}... but content hashes to {actual[:12]}...; "
+            "the file was edited without regenerating it",
+        )
     if r.string(document, "handedness") != "right":
         raise r.error("handedness", "the file describes the right glove; mirror it with load_glove")
 
@@ -201,7 +206,9 @@ def parse_glove(document: Any, origin: str = "<glove>") -> Glove:
     )
     last_grating = (n_gratings - 1) * fiber.grating_spacing_mm
     if abs(last_grating - fiber.length_mm) > 1e-9:
-        raise r.error("fiber", f"gratings span {last_grating} mm but the shape spans {fiber.length_mm} mm")
+        raise r.error(
+            "fiber", f"gratings span {last_grating} mm but the shape spans {fiber.length_mm} mm"
+        )
     if np.any(np.diff(fiber.bragg_nominal_pm) <= 2 * fiber.channel_half_width_pm - 1e-6):
         raise r.error("fiber.bragg_nominal_nm", "channel windows overlap; wavelengths too close")
 
@@ -213,12 +220,17 @@ def parse_glove(document: Any, origin: str = "<glove>") -> Glove:
         points = r.points(t, f"hub.tunnels.{digit}.points_mm")
         lo, hi = (int(v) for v in r.vector(t, f"hub.tunnels.{digit}.search_range", 2))
         if not 0 <= lo <= hi <= fiber.n_points - points.shape[0]:
-            raise r.error(f"hub.tunnels.{digit}.search_range",
-                          f"[{lo}, {hi}] must lie within [0, {fiber.n_points - points.shape[0]}]")
+            raise r.error(
+                f"hub.tunnels.{digit}.search_range",
+                f"[{lo}, {hi}] must lie within [0, {fiber.n_points - points.shape[0]}]",
+            )
         steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
         if np.any(np.abs(steps - fiber.spacing_mm) > 0.02 * fiber.spacing_mm):
-            raise r.error(f"hub.tunnels.{digit}.points_mm",
-                          f"points must be {fiber.spacing_mm} mm apart (found {steps.min():.3f}-{steps.max():.3f})")
+            raise r.error(
+                f"hub.tunnels.{digit}.points_mm",
+                f"points must be {fiber.spacing_mm} mm apart "
+                f"(found {steps.min():.3f}-{steps.max():.3f})",
+            )
         tunnels[digit] = TunnelSpec(digit, points, (lo, hi))
     extra = set(tunnels_doc) - set(DIGITS)
     if extra:
@@ -230,12 +242,16 @@ def parse_glove(document: Any, origin: str = "<glove>") -> Glove:
     names = tuple(r.string(m, f"hub.markers[{i}].name") for i, m in enumerate(markers_doc))
     if len(set(names)) != len(names):
         raise r.error("hub.markers", "marker names must be unique")
-    markers = np.array([r.vector(m, f"hub.markers[{i}].position_mm", 3) for i, m in enumerate(markers_doc)])
+    markers = np.array(
+        [r.vector(m, f"hub.markers[{i}].position_mm", 3) for i, m in enumerate(markers_doc)]
+    )
 
     p = r.obj(h, "hub.placement")
     quat = r.vector(p, "hub.placement.rotation_wxyz", 4)
     if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
-        raise r.error("hub.placement.rotation_wxyz", f"quaternion norm is {np.linalg.norm(quat):.6f}, not 1")
+        raise r.error(
+            "hub.placement.rotation_wxyz", f"quaternion norm is {np.linalg.norm(quat):.6f}, not 1"
+        )
     placement = HubPlacement(
         rotation=quat_wxyz_to_matrix(quat),
         translation_mm=r.vector(p, "hub.placement.translation_mm", 3),
@@ -268,21 +284,31 @@ def mirror_glove(glove: Glove) -> Glove:
     if glove.handedness != "right":
         raise ValueError("only a right glove can be mirrored")
     fiber = FiberSpec(**{**glove.fiber.__dict__, "core_angles_rad": -glove.fiber.core_angles_rad})
-    tunnels = {d: TunnelSpec(d, t.points_mm @ MIRROR, t.search_range) for d, t in glove.hub.tunnels.items()}
+    tunnels = {
+        d: TunnelSpec(d, t.points_mm @ MIRROR, t.search_range) for d, t in glove.hub.tunnels.items()
+    }
     p = glove.hub.placement
-    placement = HubPlacement(MIRROR @ p.rotation @ MIRROR, p.translation_mm @ MIRROR,
-                             p.reference_hand_length_mm, p.reference_hand_breadth_mm)
+    placement = HubPlacement(
+        MIRROR @ p.rotation @ MIRROR,
+        p.translation_mm @ MIRROR,
+        p.reference_hand_length_mm,
+        p.reference_hand_breadth_mm,
+    )
     hub = HubSpec(tunnels, glove.hub.marker_names, glove.hub.markers_mm @ MIRROR, placement)
-    return Glove(glove.version, glove.glove_model, "left", fiber, hub, glove.checksum, glove.sources)
+    return Glove(
+        glove.version, glove.glove_model, "left", fiber, hub, glove.checksum, glove.sources
+    )
 
 
 def quat_wxyz_to_matrix(q: Sequence[float] | FloatArray) -> FloatArray:
     w, x, y, z = (float(v) for v in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 class _Reader:

@@ -29,9 +29,12 @@ def _resealed(document: dict) -> dict:
 
 def test_checked_in_file_matches_its_generator(tmp_path: Path) -> None:
     out = tmp_path / "glove.json"
-    subprocess.run([sys.executable, str(GENERATOR), "--out", str(out)], check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, str(GENERATOR), "--out", str(out)], check=True, capture_output=True
+    )
     assert out.read_bytes() == default_glove_path().read_bytes(), (
-        "glove_v1.json differs from what tools/glove_design/make_glove_v1.py generates; regenerate it"
+        "glove_v1.json differs from what tools/glove_design/make_glove_v1.py "
+        "generates; regenerate it"
     )
 
 
@@ -64,7 +67,9 @@ def test_tunnels_are_registrable_and_fit_the_fiber() -> None:
         # offset along it unobservable to curvature matching.
         tangents = np.diff(t.points_mm, axis=0)
         tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
-        turning_rad = np.sum(np.arccos(np.clip(np.sum(tangents[1:] * tangents[:-1], axis=1), -1, 1)))
+        turning_rad = np.sum(
+            np.arccos(np.clip(np.sum(tangents[1:] * tangents[:-1], axis=1), -1, 1))
+        )
         assert turning_rad > 0.5, digit
 
 
@@ -89,14 +94,28 @@ def test_left_glove_is_the_mirror_image() -> None:
     ("edit", "message"),
     [
         (lambda d: d["fiber"].pop("core_offset_um"), "fiber.core_offset_um: missing"),
-        (lambda d: d["fiber"].__setitem__("n_gratings", "26"), "fiber.n_gratings: expected an integer"),
-        (lambda d: d["hub"]["tunnels"]["ring"]["points_mm"][3].pop(), "hub.tunnels.ring.points_mm[3]: expected 3"),
-        (lambda d: d["hub"]["tunnels"]["index"].__setitem__("search_range", [0, 999]),
-         "hub.tunnels.index.search_range"),
-        (lambda d: d["hub"]["placement"].__setitem__("rotation_wxyz", [1, 1, 0, 0]), "quaternion norm"),
+        (
+            lambda d: d["fiber"].__setitem__("n_gratings", "26"),
+            "fiber.n_gratings: expected an integer",
+        ),
+        (
+            lambda d: d["hub"]["tunnels"]["ring"]["points_mm"][3].pop(),
+            "hub.tunnels.ring.points_mm[3]: expected 3",
+        ),
+        (
+            lambda d: d["hub"]["tunnels"]["index"].__setitem__("search_range", [0, 999]),
+            "hub.tunnels.index.search_range",
+        ),
+        (
+            lambda d: d["hub"]["placement"].__setitem__("rotation_wxyz", [1, 1, 0, 0]),
+            "quaternion norm",
+        ),
         (lambda d: d.__setitem__("version", "2.0.0"), "major version '2' is not supported"),
         (lambda d: d["hub"]["markers"].pop(), "hub.markers: expected a list of 7 markers"),
-        (lambda d: d["fiber"]["bragg_nominal_nm"].__setitem__(4, float("nan")), "bragg_nominal_nm[4]"),
+        (
+            lambda d: d["fiber"]["bragg_nominal_nm"].__setitem__(4, float("nan")),
+            "bragg_nominal_nm[4]",
+        ),
     ],
 )
 def test_bad_fields_are_named(edit, message: str) -> None:  # type: ignore[no-untyped-def]
