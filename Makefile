@@ -38,7 +38,7 @@ test-host: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check --config host/pyproject.toml host tools
-	$(PY) -m mypy host/fiberhand tools
+	$(PY) -m mypy --config-file host/pyproject.toml host/fiberhand tools
 
 clean:
 	rm -rf build

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from fiberhand.glove.description import DIGITS, canonical_checksum
@@ -48,7 +49,7 @@ OUTLET_PITCH_MM = 2.0
 # were found by minimising the peak curvature (below MAX_TUNNEL_CURVATURE)
 # with all tunnels short enough to stay inside the 250 mm sensed length at
 # full flexion, then rounded to 0.5 mm.
-TUNNEL_DESIGN = {
+TUNNEL_DESIGN: dict[str, dict[str, Any]] = {
     "thumb": {
         "via": [(-2.5, -16.0, -3.0), (-4.5, 19.5, 0.0)],
         "entrance": (-6.0, 46.0, -2.0),
@@ -108,8 +109,9 @@ FLEXION_SLIDE_MM = {
 }
 SEARCH_MARGIN_MM = 5.0
 
+N_FIBER_POINTS = 251
 FIBER = {
-    "n_points": 251,
+    "n_points": N_FIBER_POINTS,
     "spacing_mm": 1.0,
     "core_angles_deg": [0.0, 120.0, 240.0],
     "core_offset_um": 35.0,
@@ -152,7 +154,8 @@ def tunnel_points(digit: str, stack_index: int) -> np.ndarray:
     # along the digit's direction (outlet -> entrance order, so the outlet
     # tangent points into the hub).
     t_out = -OUTLET_DIRECTION / np.linalg.norm(OUTLET_DIRECTION)
-    t_in = np.array(d["entrance_direction"]) / np.linalg.norm(d["entrance_direction"])
+    t_in = np.array(d["entrance_direction"], dtype=np.float64)
+    t_in /= np.linalg.norm(t_in)
     spline = CubicSpline(chord, knots, bc_type=((1, t_out), (1, t_in)))
     u = np.linspace(0.0, chord[-1], 20001)
     dense = spline(u)
@@ -202,7 +205,7 @@ def build_document() -> dict:
         all_points[digit] = pts
         tunnels[digit] = {
             "points_mm": [[round(float(v), 6) for v in p] for p in pts],
-            "search_range": search_range(digit, len(pts), FIBER["n_points"]),
+            "search_range": search_range(digit, len(pts), N_FIBER_POINTS),
         }
     lengths = {d: len(p) for d, p in all_points.items()}
     if min(lengths, key=lengths.__getitem__) != "pinky":

@@ -11,7 +11,7 @@ from fiberhand.handmodel import DIGITS, LOCATOR_INDEX, forward, neutral_pose, sc
 
 
 @pytest.fixture(scope="module")
-def posed():  # type: ignore[no-untyped-def]
+def posed():
     glove = load_glove()
     p = glove.hub.placement
     shape = scale_hand(p.reference_hand_length_mm, p.reference_hand_breadth_mm)
@@ -19,7 +19,7 @@ def posed():  # type: ignore[no-untyped-def]
     return glove, forward(shape, theta)
 
 
-def test_root_puts_the_palm_on_the_placement(posed) -> None:  # type: ignore[no-untyped-def]
+def test_root_puts_the_palm_on_the_placement(posed) -> None:
     glove, pose = posed
     p = glove.hub.placement
     # p_palm = R p_hub + t  <=>  the palm frame in the hub frame is (R^T, -R^T t).
@@ -28,7 +28,7 @@ def test_root_puts_the_palm_on_the_placement(posed) -> None:  # type: ignore[no-
 
 
 @pytest.mark.parametrize("digit", DIGITS)
-def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:  # type: ignore[no-untyped-def]
+def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:
     glove, pose = posed
     route = route_fiber(pose, digit, glove.tunnel(digit), glove.fiber)
     x = route.points_mm

@@ -118,7 +118,7 @@ def test_left_glove_is_the_mirror_image() -> None:
         ),
     ],
 )
-def test_bad_fields_are_named(edit, message: str) -> None:  # type: ignore[no-untyped-def]
+def test_bad_fields_are_named(edit, message: str) -> None:
     document = copy.deepcopy(_document())
     edit(document)
     with pytest.raises(GloveFormatError, match=message.replace("[", r"\[").replace("]", r"\]")):
