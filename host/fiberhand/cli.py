@@ -1,0 +1,274 @@
+"""The ``fiberhand`` command: one console script with subcommands.
+
+    fiberhand glove  [--file PATH] [--handedness right|left] [--json]
+    fiberhand tables --out DIR [--multiplier 3] [--file PATH] [--handedness ...]
+    fiberhand demo   [--out DIR] [--frames N] [--seed S] [--noise-pm X] [--quiet]
+
+User errors (a bad glove file, bad values, an unwritable directory) print
+one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
+traceback. Usage errors are argparse's (also status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import zlib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from fiberhand.glove import DIGITS, Glove, GloveFormatError, load_glove
+from fiberhand.registration import build_tunnel_tables, discrete_curvature
+
+EXIT_USER_ERROR = 2
+TABLE_SUFFIX = ".fhtt"
+TABLES_INDEX = "tables.json"
+
+
+class UserError(Exception):
+    """A problem the user can fix; printed as one line, exit status 2."""
+
+
+# ---------------------------------------------------------------- glove
+
+
+def glove_summary(glove: Glove) -> dict[str, Any]:
+    """The figures ``fiberhand glove`` prints, as a JSON-ready dict."""
+    f = glove.fiber
+    tunnels: dict[str, Any] = {}
+    for digit in DIGITS:
+        t = glove.tunnel(digit)
+        kappa = discrete_curvature(t.points_mm)
+        tunnels[digit] = {
+            "points": t.n_points,
+            "length_mm": float(np.sum(np.linalg.norm(np.diff(t.points_mm, axis=0), axis=1))),
+            "curvature_per_mm": {"min": float(kappa.min()), "max": float(kappa.max())},
+            "search_range": list(t.search_range),
+        }
+    p = glove.hub.placement
+    return {
+        "version": glove.version,
+        "glove_model": glove.glove_model,
+        "handedness": glove.handedness,
+        "checksum": glove.checksum,
+        "fiber": {
+            "n_points": f.n_points,
+            "spacing_mm": f.spacing_mm,
+            "length_mm": f.length_mm,
+            "core_angles_deg": [float(v) for v in np.degrees(f.core_angles_rad)],
+            "core_offset_um": f.core_offset_mm * 1e3,
+            "n_gratings": f.n_gratings,
+            "grating_spacing_mm": f.grating_spacing_mm,
+            "first_grating_from_tip_mm": f.first_grating_from_tip_mm,
+            "bragg_nominal_nm": {"first": float(f.bragg_nominal_pm[0] / 1e3),
+                                 "last": float(f.bragg_nominal_pm[-1] / 1e3)},
+            "strain_gauge_factor": f.strain_gauge_factor,
+            "thermal_coeff_per_k": f.thermal_coeff_per_k,
+            "channel_half_width_pm": f.channel_half_width_pm,
+        },
+        "tunnels": tunnels,
+        "markers": {name: [float(v) for v in pos] for name, pos
+                    in zip(glove.hub.marker_names, glove.hub.markers_mm, strict=True)},
+        "placement": {
+            "translation_mm": [float(v) for v in p.translation_mm],
+            "reference_hand_length_mm": p.reference_hand_length_mm,
+            "reference_hand_breadth_mm": p.reference_hand_breadth_mm,
+        },
+    }
+
+
+def _print_glove(s: dict[str, Any], out: TextIO) -> None:
+    f = s["fiber"]
+    w = out.write
+    w(f"glove {s['glove_model']} v{s['version']} ({s['handedness']})\n")
+    w(f"checksum  {s['checksum']}\n")
+    w(f"fiber     {f['n_points']} points x {f['spacing_mm']:g} mm ({f['length_mm']:g} mm), "
+      f"{f['n_gratings']} gratings every {f['grating_spacing_mm']:g} mm from "
+      f"{f['first_grating_from_tip_mm']:g} mm off the tip\n")
+    w(f"          cores at {', '.join(f'{a:g}' for a in f['core_angles_deg'])} deg, "
+      f"{f['core_offset_um']:g} um off axis; Bragg {f['bragg_nominal_nm']['first']:g}-"
+      f"{f['bragg_nominal_nm']['last']:g} nm, window +-{f['channel_half_width_pm']:g} pm\n")
+    w(f"          gauge factor {f['strain_gauge_factor']:g}, "
+      f"thermal {f['thermal_coeff_per_k']:g} /K\n")
+    w(f"\n{'tunnel':<8}{'points':>7}{'length mm':>11}{'kappa min':>11}{'kappa max':>11}"
+      f"{'search range':>15}\n")
+    for digit, t in s["tunnels"].items():
+        lo, hi = t["search_range"]
+        w(f"{digit:<8}{t['points']:>7}{t['length_mm']:>11.1f}{t['curvature_per_mm']['min']:>11.4f}"
+          f"{t['curvature_per_mm']['max']:>11.4f}{f'[{lo}, {hi}]':>15}\n")
+    w("\nmarkers (hub frame, mm)\n")
+    for name, (x, y, z) in s["markers"].items():
+        w(f"  {name:<22}{x:9.2f}{y:9.2f}{z:9.2f}\n")
+    p = s["placement"]
+    w(f"\nplacement: hub origin at {p['translation_mm']} mm in the palm frame, reference hand "
+      f"{p['reference_hand_length_mm']:g} x {p['reference_hand_breadth_mm']:g} mm\n")
+
+
+def _cmd_glove(args: argparse.Namespace) -> int:
+    summary = glove_summary(load_glove(args.file, args.handedness))
+    if args.json:
+        sys.stdout.write(json.dumps(summary, indent=1) + "\n")
+    else:
+        _print_glove(summary, sys.stdout)
+    return 0
+
+
+# ---------------------------------------------------------------- tables
+
+
+def write_tables(glove: Glove, out_dir: Path, multiplier: int) -> dict[str, Any]:
+    """Write DIR/<digit>.fhtt and DIR/tables.json; return the index document."""
+    tables = build_tunnel_tables(glove, multiplier)
+    blobs = {digit: table.to_bytes() for digit, table in tables.items()}  # all or nothing
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        entries = []
+        for digit, table in tables.items():
+            name = f"{digit}{TABLE_SUFFIX}"
+            (out_dir / name).write_bytes(blobs[digit])
+            entries.append({
+                "digit": digit,
+                "file": name,
+                "bytes": len(blobs[digit]),
+                "crc32": f"{zlib.crc32(blobs[digit][:-4]):08x}",
+                "L": table.n_points,
+                "search_range": list(table.search_range),
+                "glove_checksum": table.source_sha256,
+            })
+        index = {
+            "layout": "fiberhand tunnel table v1 (registration/README.md)",
+            "multiplier": multiplier,
+            "handedness": glove.handedness,
+            "glove_version": glove.version,
+            "glove_checksum": glove.checksum,
+            # A file ending in its own CRC-32 always has the same whole-file CRC, so the
+            # index lists the table's CRC field: zlib.crc32 of all bytes but the last 4.
+            "crc32_of": "bytes [0, size - 4): the table's stored CRC field",
+            "tables": entries,
+        }
+        (out_dir / TABLES_INDEX).write_text(json.dumps(index, indent=1) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"cannot write tables to {out_dir}: {exc.strerror or exc}") from exc
+    return index
+
+
+def _cmd_tables(args: argparse.Namespace) -> int:
+    glove = load_glove(args.file, args.handedness)
+    index = write_tables(glove, Path(args.out), args.multiplier)
+    for e in index["tables"]:
+        print(f"{e['digit']:<7} {e['file']:<12} {e['bytes']:>6} bytes  L={e['L']:<4} "
+              f"range {e['search_range']}  crc32 {e['crc32']}")
+    print(f"wrote {len(index['tables'])} tables (x{args.multiplier}, {glove.handedness}) and "
+          f"{TABLES_INDEX} to {args.out}")
+    return 0
+
+
+# ---------------------------------------------------------------- demo
+
+
+class _Progress:
+    """Progress on stderr: a rewritten line on a terminal, a few lines otherwise."""
+
+    def __init__(self, stream: TextIO, enabled: bool) -> None:
+        self.stream = stream
+        self.enabled = enabled
+        self.tty = stream.isatty()
+        self.last_decile = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or total < 30:
+            return
+        if self.tty:
+            bar = "#" * (30 * done // total)
+            self.stream.write(f"\r  [{bar:<30}] {done}/{total} frames")
+            if done == total:
+                self.stream.write("\n")
+        else:
+            decile = 10 * done // total
+            if decile != self.last_decile and decile % 2 == 0:
+                self.last_decile = decile
+                self.stream.write(f"  {done}/{total} frames\n")
+        self.stream.flush()
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from fiberhand.demo import format_table, run_demo
+
+    try:
+        result = run_demo(args.out, n_frames=args.frames, seed=args.seed, noise_pm=args.noise_pm,
+                          progress=_Progress(sys.stderr, not args.quiet))
+    except OSError as exc:
+        raise UserError(
+            f"cannot write the demo summary to {args.out}: {exc.strerror or exc}") from exc
+    print(format_table(result))
+    return 0
+
+
+# ---------------------------------------------------------------- parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fiberhand", description="fiberhand host tools: glove description, tables, demo.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def glove_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--file", type=Path, default=None,
+                       help="glove description JSON (default: the built-in glove_v1.json)")
+        p.add_argument("--handedness", choices=("right", "left"), default="right",
+                       help="which glove (the left one is the mirror of the file's right glove)")
+
+    g = sub.add_parser("glove", help="validate a glove description and print a summary")
+    glove_options(g)
+    g.add_argument("--json", action="store_true", help="print the summary as JSON")
+    g.set_defaults(func=_cmd_glove)
+
+    t = sub.add_parser("tables", help="write the quantised per-digit tunnel tables")
+    t.add_argument("--out", type=Path, required=True, help="output directory")
+    t.add_argument("--multiplier", type=_positive_int, default=3,
+                   help="upsampling multiplier (1..255)")
+    glove_options(t)
+    t.set_defaults(func=_cmd_tables)
+
+    d = sub.add_parser("demo",
+                       help="synthetic motion through shape reconstruction and registration")
+    d.add_argument("--out", type=Path, default=Path("build/demo"),
+                   help="directory for summary.json (default build/demo)")
+    d.add_argument("--frames", type=_positive_int, default=120,
+                   help="frames at 60 Hz (default 120)")
+    d.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    d.add_argument("--noise-pm", type=float, default=2.0,
+                   help="interrogator noise, pm RMS (default 2)")
+    d.add_argument("--quiet", action="store_true", help="no progress indicator")
+    d.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fiberhand`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        status: int = args.func(args)
+    except (GloveFormatError, ValueError, UserError) as exc:
+        message = " ".join(str(exc).split())  # one line, whatever the message holds
+        print(f"fiberhand: error: {message}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    return status
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
