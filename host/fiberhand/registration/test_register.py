@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fiberhand.glove.description import DIGITS, TunnelSpec, default_glove_path, load_glove
+from fiberhand.glove.description import DIGITS, TunnelSpec, load_glove
 from fiberhand.registration import (
     TunnelTable,
     build_tunnel_table,
@@ -131,7 +131,6 @@ def test_one_bad_point_and_empty_window_fail() -> None:
     assert not res.ok and "empty search range" in res.message
 
 
-@pytest.mark.skipif(not default_glove_path().exists(), reason="glove_v1.json not yet present")
 @pytest.mark.parametrize("m", [1, 3])
 def test_recovers_real_tunnels(m: int) -> None:
     glove = load_glove()

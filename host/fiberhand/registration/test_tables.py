@@ -16,7 +16,6 @@ from fiberhand.glove.description import (
     HubPlacement,
     HubSpec,
     TunnelSpec,
-    default_glove_path,
     load_glove,
 )
 from fiberhand.registration import (
@@ -167,7 +166,6 @@ def test_values_outside_the_formats_are_refused() -> None:
         build_tunnel_table(tight, 1).to_bytes()
 
 
-@pytest.mark.skipif(not default_glove_path().exists(), reason="glove_v1.json not yet present")
 def test_tables_of_the_real_glove_round_trip() -> None:
     for handedness in ("right", "left"):
         glove = load_glove(handedness=handedness)

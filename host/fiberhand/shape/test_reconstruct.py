@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fiberhand.glove import FiberSpec
-from fiberhand.glove.description import default_glove_path, load_glove
+from fiberhand.glove.description import load_glove
 from fiberhand.shape import (
     MAX_CONSECUTIVE_MISSING,
     ShapeResult,
@@ -164,7 +164,6 @@ def test_result_shapes(fiber: FiberSpec) -> None:
                                atol=1e-15)
 
 
-@pytest.mark.skipif(not default_glove_path().exists(), reason="glove_v1.json not generated yet")
 @pytest.mark.parametrize("handedness", ["right", "left"])
 def test_helix_with_the_glove_file(handedness: str) -> None:
     fiber = load_glove(handedness=handedness).fiber  # left: mirrored (negated) core angles
