@@ -42,3 +42,12 @@ lint: $(STAMP)
 
 clean:
 	rm -rf build
+
+# Independent peer check against Meta's Momentum (issue 3 §5; tools/peer_check/README.md).
+# Optional, never part of `make test`: it builds its own build/peer-venv with Python
+# 3.12/3.13 and pymomentum-core (~350 MB). PEER_ARGS passes options to the script.
+PEER_VENV := build/peer-venv
+.PHONY: peer-check
+peer-check:
+	$(PYTHON) tools/peer_check/peer_venv.py $(PEER_VENV)
+	$(PEER_VENV)/bin/python tools/peer_check/peer_check.py $(PEER_ARGS)
