@@ -18,8 +18,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fiberhand.glove.description import DIGITS, canonical_checksum
+from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.glove.description import (
+    DIGITS,
+    FiberSpec,
+    HubPlacement,
+    TunnelSpec,
+    canonical_checksum,
+)
+from fiberhand.handmodel import LOWER_LIMITS, UPPER_LIMITS, forward, neutral_pose, scale_hand
 from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "host" / "fiberhand" / "glove" / "glove_v1.json"
@@ -37,80 +46,72 @@ HUB_PITCH_DEG = 4.0
 
 # Shared ulnar outlet (hub frame): the five tunnels leave side by side,
 # stacked in z at a 2 mm pitch (1 mm bores for the 0.4 mm nitinol tube, 1 mm walls).
-OUTLET_MM = np.array([-22.0, -43.0, -1.0])
-OUTLET_DIRECTION = np.array([-1.0, -0.6, 0.0])  # leaving towards the ulnar wrist
+OUTLET_MM = np.array([-26.0, -50.0, -1.0])
+OUTLET_DIRECTION = np.array([-1.0, -0.5, 0.0])  # leaving towards the ulnar wrist
 OUTLET_PITCH_MM = 2.0
 
 # Design points of each tunnel, hub frame, from the outlet to the entrance,
 # with the entrance's direction (pointing out of the hub, towards the digit).
-# Each tunnel arches over the dorsum and carries bends of its own so that its
-# curvature profile is distinctive (a straight tunnel cannot be registered by
-# curvature). The pinky's is the shortest, as in the paper. The via points
-# were found by minimising the peak curvature (below MAX_TUNNEL_CURVATURE)
-# with all tunnels short enough to stay inside the 250 mm sensed length at
-# full flexion, then rounded to 0.5 mm.
+# Each finger's entrance sits on its own ray (the MCP's y), 8-18 mm proximal of
+# the MCP knuckle at dorsal height, and points within 25 degrees of the finger
+# so the free fiber reaches its first loop without a tight bend: bends the
+# 10 mm gratings cannot resolve next to the tunnel would corrupt the very
+# curvature registration matches. The thumb's leaves the radial edge of the
+# hub heading down towards the thumb. Each tunnel's curvature profile must be
+# distinctive (a straight tunnel cannot be registered by curvature); the
+# pinky's is the shortest, as in the paper. The via points, entrance offsets
+# and directions were found by minimising the curvature above 1/38 mm per
+# tunnel (pinky first, each kept 1.8 mm from those before it) with a penalty
+# on tunnels too long for the 250 mm sensed length at full flexion, then
+# rounded (0.1 mm, 0.001).
 TUNNEL_DESIGN: dict[str, dict[str, Any]] = {
     "thumb": {
-        "via": [(-2.5, -16.0, -3.0), (-4.5, 19.5, 0.0)],
-        "entrance": (-6.0, 46.0, -2.0),
-        "entrance_direction": (0.4, 2.41, -0.21),
+        "via": [(-5.5, -23.3, -5.7), (-14.4, 33.6, -7.3)],
+        "entrance": (-13.8, 46.3, -14.4),
+        "entrance_direction": (0.186, 0.785, -0.591),
     },
     "index": {
-        "via": [(-2.0, -22.5, -1.0), (8.5, 5.0, 1.0)],
-        "entrance": (25.0, 27.0, -1.0),
-        "entrance_direction": (1.0, 0.88, -0.14),
+        "via": [(-8.4, -32.8, -3.6), (3.2, 1.5, -4.9)],
+        "entrance": (26.8, 21.5, -3.9),
+        "entrance_direction": (0.948, 0.312, 0.061),
     },
     "middle": {
-        "via": [(-4.0, -27.5, 0.0), (12.0, -11.0, 2.0)],
-        "entrance": (27.0, 7.0, -1.0),
-        "entrance_direction": (1.0, 1.38, -0.33),
+        "via": [(-1.1, -32.6, -2.2), (12.5, -12.2, -1.7)],
+        "entrance": (29.0, 0.0, -3.7),
+        "entrance_direction": (0.927, 0.368, -0.073),
     },
     "ring": {
-        "via": [(-7.0, -34.0, 2.0), (6.5, -22.0, 1.5)],
-        "entrance": (21.0, -12.5, -1.5),
-        "entrance_direction": (1.0, 0.51, -0.24),
+        "via": [(-12.0, -39.9, -0.7), (-0.6, -29.2, -3.3)],
+        "entrance": (17.3, -21.5, -4.6),
+        "entrance_direction": (0.984, 0.175, 0.032),
     },
     "pinky": {
-        "via": [(-11.0, -37.5, 3.0), (0.5, -34.0, 1.5)],
-        "entrance": (12.0, -30.0, -2.0),
-        "entrance_direction": (1.0, 0.41, -0.37),
+        "via": [(-13.1, -44.8, 0.7), (-4.9, -43.1, -2.5)],
+        "entrance": (7.5, -42.9, -5.2),
+        "entrance_direction": (0.998, -0.021, -0.064),
     },
 }
 
 
 # The tunnels must bend gently enough that no grating inside the hub leaves its
 # interrogator window: a 1.4 nm window at 1.21 pm/ue allows about 1150 ue,
-# i.e. a curvature of 1150e-6 / 0.035 mm = 0.033 /mm; keep a margin for
-# temperature (about 10 pm/K) and fiber placement.
-MAX_TUNNEL_CURVATURE_PER_MM = 1.0 / 35.0
+# i.e. a curvature of 1150e-6 / 0.035 mm = 0.033 /mm. 1/32 mm keeps a 6 %
+# margin (about 80 pm, 8 K of common-mode drift); the thumb's dive to the
+# radial edge is the one tunnel that needs it, the others stay below 1/37 mm.
+MAX_TUNNEL_CURVATURE_PER_MM = 1.0 / 32.0
 
-# Fiber-path lengths from the distal grating (on the fingernail locator) to
-# the tunnel entrance, as a fraction of hand length, for a straight digit:
-# the Buchholz et al. (1992) phalanx ratios (P + M + 0.5 D; thumb P + 0.5 D)
-# plus the run from the knuckle to the hub entrance (thumb: along the thumb
-# metacarpal). These set the registration search ranges only.
-PATH_TO_ENTRANCE_RATIO = {
-    "thumb": 0.196 + 0.5 * 0.158 + 0.14,
-    "index": 0.265 + 0.143 + 0.5 * 0.097 + 0.04,
-    "middle": 0.277 + 0.170 + 0.5 * 0.108 + 0.04,
-    "ring": 0.259 + 0.165 + 0.5 * 0.107 + 0.04,
-    "pinky": 0.206 + 0.117 + 0.5 * 0.093 + 0.04,
-}
 GLOVE_HAND_LENGTHS_MM = (195.0, 220.0)  # large / XL
-# Fiber drawn out of the hub at full flexion: the dorsal fiber rides about
-# 9 mm above the joint axes, and MCP + PIP + DIP flex up to about 4.5 rad
-# (thumb CMC + MCP + IP about 3 rad).
-FLEXION_SLIDE_MM = {
-    "thumb": 30.0,
-    "index": 40.0,
-    "middle": 40.0,
-    "ring": 40.0,
-    "pinky": 40.0,
-}
-SEARCH_MARGIN_MM = 5.0
+# Registration search ranges come from routing the fiber (fiberhand.fiberpath)
+# through each tunnel for hands at both ends of the size range and the
+# reference, over the joint limits' corners and a seeded sample inside them:
+# the fiber slides through the hub as the digit flexes. A margin covers
+# between-person bone spread (about 7 % of each bone) and loop slack.
+SEARCH_POSES_SEED = 20261213
+SEARCH_POSES_RANDOM = 40
+SEARCH_MARGIN_MM = 8.0
 
 N_FIBER_POINTS = 251
-FIBER = {
+FIBER: dict[str, Any] = {
     "n_points": N_FIBER_POINTS,
     "spacing_mm": 1.0,
     "core_angles_deg": [0.0, 120.0, 240.0],
@@ -137,8 +138,8 @@ SOURCES = {
     "at 1550 nm (Othonos & Kalli 1999); common mode across cores.",
     "fiber.channel_half_width_pm": "Interrogator window per grating: 3 nm spacing less a 0.2 nm "
     "guard band; a peak shifted beyond it is flagged as lost.",
-    "hub": "fiberhand hub design v1 (this generator's design points); entrances near each "
-    "digit's MCP, one shared ulnar outlet, as in the paper's glove.",
+    "hub": "fiberhand hub design v1.1 (this generator's design points); entrances near each "
+    "digit's MCP on its ray, one shared ulnar outlet, as in the paper's glove.",
 }
 
 
@@ -174,24 +175,57 @@ def curvature(points: np.ndarray) -> np.ndarray:
     return 2.0 * area2 / (ab * bc * ca)
 
 
-def search_range(digit: str, n_tunnel: int, n_fiber: int) -> list[int]:
-    ratio = PATH_TO_ENTRANCE_RATIO[digit]
-    last = n_fiber - 1
-    # Entrance index on the fiber = last - path length; start j = entrance - (n_tunnel - 1).
-    short_path = ratio * GLOVE_HAND_LENGTHS_MM[0] - SEARCH_MARGIN_MM
-    long_path = (
-        ratio * GLOVE_HAND_LENGTHS_MM[1] + FLEXION_SLIDE_MM[digit] + SEARCH_MARGIN_MM
+def fiber_spec() -> FiberSpec:
+    f = FIBER
+    return FiberSpec(
+        n_points=f["n_points"], spacing_mm=f["spacing_mm"],
+        core_angles_rad=np.radians(f["core_angles_deg"]), core_offset_mm=f["core_offset_um"] * 1e-3,
+        n_gratings=f["n_gratings"], grating_spacing_mm=f["grating_spacing_mm"],
+        first_grating_from_tip_mm=f["first_grating_from_tip_mm"],
+        bragg_nominal_pm=np.array(f["bragg_nominal_nm"]) * 1e3,
+        strain_gauge_factor=f["strain_gauge_factor"], thermal_coeff_per_k=f["thermal_coeff_per_k"],
+        channel_half_width_pm=f["channel_half_width_pm"],
     )
-    hi = round(last - short_path - (n_tunnel - 1))
-    lo = round(last - long_path - (n_tunnel - 1))
-    lo = max(lo, 0)
-    hi = min(hi, n_fiber - n_tunnel)
+
+
+def search_poses() -> list[np.ndarray]:
+    """Joint-limit corners (flat, neutral, full flexion, full extension) and a seeded sample."""
+    rng = np.random.default_rng(SEARCH_POSES_SEED)
+    lo, hi = LOWER_LIMITS.copy(), UPPER_LIMITS.copy()
+    lo[:6] = hi[:6] = lo[26:] = hi[26:] = 0.0
+    poses = [np.zeros(len(lo)), neutral_pose(), hi, lo]
+    poses += [lo + (hi - lo) * rng.uniform(0.0, 1.0, len(lo)) for _ in range(SEARCH_POSES_RANDOM)]
+    return poses
+
+
+def search_range(digit: str, points: np.ndarray, placement: HubPlacement) -> list[int]:
+    """Range of the tunnel's start index j on the fiber over sizes and poses, plus the margin."""
+    fiber = fiber_spec()
+    tunnel = TunnelSpec(digit, points, (0, fiber.n_points - len(points)))
+    starts = []
+    for length in (GLOVE_HAND_LENGTHS_MM[0], REFERENCE_HAND_LENGTH_MM, GLOVE_HAND_LENGTHS_MM[1]):
+        shape = scale_hand(length)
+        for theta in search_poses():
+            pose = forward(shape, root_for_placement(placement, theta))
+            starts.append(route_fiber(pose, digit, tunnel, fiber).tunnel_start_mm)
+    lo = max(int(np.floor(min(starts) - SEARCH_MARGIN_MM)), 0)
+    hi = min(int(np.ceil(max(starts) + SEARCH_MARGIN_MM)), fiber.n_points - len(points))
     if lo >= hi:
-        raise SystemExit(f"{digit}: tunnel of {n_tunnel} points leaves no search range")
+        raise SystemExit(f"{digit}: tunnel of {len(points)} points leaves no search range")
     return [lo, hi]
 
 
+def placement() -> HubPlacement:
+    return HubPlacement(
+        rotation=Rotation.from_rotvec([0.0, np.radians(HUB_PITCH_DEG), 0.0]).as_matrix(),
+        translation_mm=np.array(HUB_ORIGIN_IN_PALM_MM),
+        reference_hand_length_mm=REFERENCE_HAND_LENGTH_MM,
+        reference_hand_breadth_mm=REFERENCE_HAND_BREADTH_MM,
+    )
+
+
 def build_document() -> dict:
+    hub_placement = placement()
     tunnels = {}
     all_points = {}
     for i, digit in enumerate(DIGITS):
@@ -205,7 +239,7 @@ def build_document() -> dict:
         all_points[digit] = pts
         tunnels[digit] = {
             "points_mm": [[round(float(v), 6) for v in p] for p in pts],
-            "search_range": search_range(digit, len(pts), N_FIBER_POINTS),
+            "search_range": search_range(digit, pts, hub_placement),
         }
     lengths = {d: len(p) for d, p in all_points.items()}
     if min(lengths, key=lengths.__getitem__) != "pinky":
@@ -244,7 +278,7 @@ def build_document() -> dict:
     half = np.radians(HUB_PITCH_DEG) / 2.0
     document = {
         "schema": "fiberhand.glove",
-        "version": "1.0.0",
+        "version": "1.1.0",
         "glove_model": "FH-L1",
         "handedness": "right",
         "generated_by": "tools/glove_design/make_glove_v1.py -- do not edit; regenerate",

@@ -68,11 +68,10 @@ def test_registration_of_the_true_route_finds_the_tunnel(small_run: DemoResult) 
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "glove v1 routing is not reconstructable from 26 gratings at 10 mm: the route bends at "
-    "0.08-0.13 /mm (radius 8-12 mm) over ~10 mm between each hub entrance and the first "
-    "loop, and peaks leave the 1.4 nm window (~5% of readings). Measured at the default "
-    "(120 frames, 2 pm, seed 0): mean fiber error 7.3 mm (4.9-10.5 per digit), noise-free "
-    "6.6 mm; shape alone (best rigid fit) 3-4 mm. See host/README.md, 'Measured'."))
+    "knuckle bends (radius ~10 mm at the loop height) are not resolvable by 26 gratings at "
+    "10 mm; the smeared curvature next to the hub moves registration's slide by 1.3-2.3 mm "
+    "on average. Measured at the default (120 frames, 2 pm, seed 0): mean fiber error "
+    "2.8-7.0 mm per digit; shape alone (best rigid fit) 0.9-2.2 mm. See host/README.md."))
 def test_registered_fibers_match_the_truth(small_run: DemoResult) -> None:
     for digit, v in small_run.digits.items():
         assert v["fiber_error_mm"]["mean"] < 0.5, digit

@@ -6,12 +6,19 @@ intermediate and, for fingers, proximal locators), enters the hub tunnel,
 follows the tunnel to the ulnar outlet and leaves along the outlet direction.
 It is free to slide, so its sampled index at the tunnel moves with flexion.
 
-The path is a C1 curve: a straight run along the distal phalanx axis (so the
-paper's distal direction d = (x_N - x_{N-5}) / |.| is exactly that axis), cubic
-Hermite blends between the loops with the bones' directions as tangents, the
-tunnel's own cubic interpolant inside the hub, and a straight run past the
-outlet. It is resampled at the fiber's spacing from the distal grating
-backwards, so index n-1 is the distal grating and index 0 the proximal one.
+Between the fingertip fixture and the hub the fiber is a stiff rod held
+only in position by the loops, so it takes the least-bending path: one cubic
+spline (C2, chord-length parameter) through the loops, clamped along the
+distal phalanx at the fixture (a straight run of :data:`DISTAL_RUN_MM`, so the
+paper's distal direction d = (x_N - x_{N-5}) / |.| is exactly that axis) and
+along the tunnel at the hub entrance. Where a flexed joint's knuckle would
+poke through that path, the fiber wraps the knuckle instead: the knuckle
+point (the joint centre raised along the mean dorsal axis of its two bones
+by the mean height of the neighbouring loops) joins the spline's points.
+Inside the hub the fiber follows the tunnel's own cubic interpolant, then a
+straight run past the outlet. It is resampled at the fiber's spacing from
+the distal grating backwards, so index n-1 is the distal grating and index
+0 the proximal one.
 
 This is geometry only; sensor error sources belong to the simulator.
 """
@@ -76,11 +83,6 @@ def route_fiber(pose: HandPose, digit: str, tunnel: TunnelSpec, fiber: FiberSpec
     d = DIGITS.index(digit)
     distal = pose.locators[LOCATOR_INDEX[f"{digit}_distal"]]
     axis = pose.distal_axis[d]
-    loops = [pose.locators[LOCATOR_INDEX[f"{digit}_intermediate"]]]
-    loop_dirs = [pose.segment_rotation[d, 1, :, 0]]
-    if digit != "thumb":
-        loops.append(pose.locators[LOCATOR_INDEX[f"{digit}_proximal"]])
-        loop_dirs.append(pose.segment_rotation[d, 0, :, 0])
 
     # Tunnel interpolant, parametrised by arc position from its outlet end.
     tunnel_pts = tunnel.points_mm
@@ -92,14 +94,13 @@ def route_fiber(pose: HandPose, digit: str, tunnel: TunnelSpec, fiber: FiberSpec
     entrance_dir = _unit(tunnel_curve(s_tunnel[-1], 1))
     outlet_dir = -_unit(tunnel_curve(0.0, 1))
 
-    # Walk from the distal grating towards the proximal end; tangents point proximally.
-    pieces = [_line(distal, distal - DISTAL_RUN_MM * axis)]
-    here, here_dir = distal - DISTAL_RUN_MM * axis, -axis
-    for p, u in zip(loops, loop_dirs, strict=True):
-        pieces.append(_hermite(here, here_dir, p, -_unit(u)))
-        here, here_dir = p, -_unit(u)
-    pieces.append(_hermite(here, here_dir, entrance, -entrance_dir))
-    before_tunnel = np.vstack(pieces)
+    # Walk from the distal grating towards the hub; tangents point proximally.
+    run_end = distal - DISTAL_RUN_MM * axis
+    loops, knuckles = _loops_and_knuckles(pose, digit)
+    before_tunnel = np.vstack([
+        _line(distal, run_end),
+        _wrapped_spline(run_end, -axis, loops, knuckles, entrance, -entrance_dir)[1:],
+    ])
     inside = tunnel_curve(np.arange(s_tunnel[-1], 0.0, -DENSE_STEP_MM))[1:]
     outlet = tunnel_pts[0]
     beyond = outlet + np.outer(np.arange(0.0, fiber.length_mm + 1.0, DENSE_STEP_MM), outlet_dir)
@@ -130,17 +131,68 @@ def _line(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.asarray(a + np.outer(np.linspace(0.0, 1.0, n + 1), b - a))
 
 
-def _hermite(a: FloatArray, ta: FloatArray, b: FloatArray, tb: FloatArray) -> FloatArray:
-    """Cubic Hermite from a to b with unit tangents scaled by the chord (C1 joins)."""
-    chord = float(np.linalg.norm(b - a))
-    n = max(int(np.ceil(1.5 * chord / DENSE_STEP_MM)), 2)
-    u = np.linspace(0.0, 1.0, n + 1)[:, None]
-    h00 = 2 * u**3 - 3 * u**2 + 1
-    h10 = u**3 - 2 * u**2 + u
-    h01 = -2 * u**3 + 3 * u**2
-    h11 = u**3 - u**2
-    curve = h00 * a + h10 * chord * ta + h01 * b + h11 * chord * tb
-    return np.asarray(curve[1:])
+def _loops_and_knuckles(
+    pose: HandPose, digit: str
+) -> tuple[list[FloatArray], list[tuple[int, FloatArray, FloatArray]]]:
+    """The loop points distal to proximal, and each knuckle between them.
+
+    A knuckle is (number of loops distal to it, point, outward normal): thumb
+    IP and MCP, finger DIP, PIP and MCP. Its height is the mean height of the
+    locators on the two bones that meet there (the palm side of an MCP uses
+    the proximal locator's).
+    """
+    d = DIGITS.index(digit)
+    roles = ["distal", "intermediate"] + ([] if digit == "thumb" else ["proximal"])
+    locators = [pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] for r in roles]
+    heights = [_height_above_bone(pose, d, 2 - k, p) for k, p in enumerate(locators)]
+    dorsal = [pose.segment_rotation[d, s, :, 2] for s in range(3)] + [pose.palm_rotation[:, 2]]
+    knuckles = []
+    # Joint k (0 = most distal) sits at the origin of segment 2 - k, between
+    # that segment and the one proximal to it (the palm below an MCP).
+    for k in range(3 if digit != "thumb" else 2):
+        seg = 2 - k
+        h = 0.5 * (heights[k] + heights[min(k + 1, len(heights) - 1)])
+        below = dorsal[seg - 1] if seg > 0 else dorsal[3]
+        normal = _unit(below + dorsal[seg])
+        knuckles.append((k, pose.segment_origin[d, seg] + h * normal, normal))
+    return locators[1:], knuckles
+
+
+def _height_above_bone(pose: HandPose, d: int, seg: int, point: FloatArray) -> float:
+    """Distance of a locator from its bone's axis (the segment's x axis through its origin)."""
+    origin, x = pose.segment_origin[d, seg], pose.segment_rotation[d, seg, :, 0]
+    v = point - origin
+    return float(np.linalg.norm(v - (v @ x) * x))
+
+
+def _wrapped_spline(
+    a: FloatArray, ta: FloatArray, loops: list[FloatArray],
+    knuckles: list[tuple[int, FloatArray, FloatArray]], b: FloatArray, tb: FloatArray,
+) -> FloatArray:
+    """Clamped cubic spline a -> loops -> b that stays outside every knuckle.
+
+    A knuckle the spline passes inside of (the closest curve point lies below
+    it along its normal) becomes a point the curve goes through; repeated until
+    none is violated (at most one pass per knuckle).
+    """
+    wrapped: set[int] = set()
+    for _ in range(len(knuckles) + 1):
+        pts = [a]
+        for i, loop in enumerate([*loops, b]):
+            pts += [k for j, (n, k, _) in enumerate(knuckles) if n == i and j in wrapped]
+            pts.append(loop)
+        knots = np.vstack(pts)
+        chord = np.linalg.norm(np.diff(knots, axis=0), axis=1)
+        u = np.concatenate([[0.0], np.cumsum(chord)])
+        spline = CubicSpline(u, knots, bc_type=((1, _unit(ta)), (1, _unit(tb))))
+        n_dense = max(int(np.ceil(1.5 * u[-1] / DENSE_STEP_MM)), 2)
+        dense = spline(np.linspace(0.0, u[-1], n_dense + 1))
+        inside = [j for j, (_, k, normal) in enumerate(knuckles) if j not in wrapped
+                  and (k - dense[np.argmin(np.linalg.norm(dense - k, axis=1))]) @ normal > 0.0]
+        if not inside:
+            return np.asarray(dense)
+        wrapped.update(inside)
+    return np.asarray(dense)  # pragma: no cover - every knuckle wraps at most once
 
 
 def _rot_y(a: float) -> FloatArray:

@@ -7,7 +7,14 @@ import pytest
 
 from fiberhand.fiberpath import root_for_placement, route_fiber
 from fiberhand.glove import load_glove
-from fiberhand.handmodel import DIGITS, LOCATOR_INDEX, forward, neutral_pose, scale_hand
+from fiberhand.handmodel import (
+    DIGITS,
+    LOCATOR_INDEX,
+    UPPER_LIMITS,
+    forward,
+    neutral_pose,
+    scale_hand,
+)
 
 
 @pytest.fixture(scope="module")
@@ -57,3 +64,30 @@ def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:
     assert np.linalg.norm(at_start - tunnel[0]) < 0.01
     for p in tunnel[:: max(len(tunnel) // 8, 1)]:
         assert np.min(np.linalg.norm(x - p, axis=1)) < 0.5 + 1e-6
+
+
+@pytest.mark.parametrize("digit", DIGITS)
+def test_fiber_wraps_flexed_knuckles_instead_of_cutting_through(digit: str) -> None:
+    """At full flexion the fiber keeps the loop height over every joint centre.
+
+    Independent of the wrapping rule: the distance of the sampled fiber from
+    each joint centre of the digit, against the locator heights (within the
+    1 mm chord of the sampling).
+    """
+    glove = load_glove()
+    p = glove.hub.placement
+    shape = scale_hand(p.reference_hand_length_mm, p.reference_hand_breadth_mm)
+    digits_flexed = np.where(np.arange(len(UPPER_LIMITS)) >= 6, UPPER_LIMITS, 0.0)
+    digits_flexed[26:] = 0.0  # wrist straight
+    theta = root_for_placement(p, digits_flexed)
+    pose = forward(shape, theta)
+    x = route_fiber(pose, digit, glove.tunnel(digit), glove.fiber).points_mm
+    d = DIGITS.index(digit)
+    joints = [2, 1] if digit == "thumb" else [2, 1, 0]
+    lowest = min(
+        shape.locator_height_mm[LOCATOR_INDEX[f"{digit}_{role}"]]
+        for role in (["distal", "intermediate"] + ([] if digit == "thumb" else ["proximal"]))
+    )
+    for seg in joints:
+        gap = np.min(np.linalg.norm(x - pose.segment_origin[d, seg], axis=1))
+        assert gap > lowest - 0.5, f"{digit} joint {seg}: {gap:.2f} mm"

@@ -14,6 +14,7 @@ from fiberhand.handmodel import (
     HandShape,
     scale_hand,
 )
+from fiberhand.simulator.data import data_file
 
 
 @pytest.mark.parametrize("length", [160.0, 190.0, 215.0])
@@ -41,11 +42,8 @@ def test_breadth_default_and_mcp_spread() -> None:
 
 
 def test_ansur_ratio_matches_data_file() -> None:
-    path = "/work/shared/data/anthropometry/ansur2_hand_dims.csv"
-    try:
-        data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding=None)
-    except OSError:
-        pytest.skip("ANSUR II file not available")
+    path = data_file("anthropometry/ansur2_hand_dims.csv")
+    data = np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding=None)
     ratio = float(np.mean(data["handbreadth"] / data["handlength"]))
     assert ratio == pytest.approx(ANSUR2_BREADTH_TO_LENGTH, abs=5e-5)
 
