@@ -1,0 +1,137 @@
+"""Tunnel alignment recovers an injected manufacturing bias of the tunnels."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from fiberhand.alignment import AlignmentFrame, estimate_tunnel_alignment
+from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.glove import TunnelSpec, load_glove
+from fiberhand.handmodel import (
+    DIGITS,
+    LOCATOR_INDEX,
+    LOWER_LIMITS,
+    UPPER_LIMITS,
+    forward,
+    scale_hand,
+)
+from fiberhand.registration import build_tunnel_tables, register_fiber
+
+GLOVE = load_glove()
+SHAPE = scale_hand(GLOVE.hub.placement.reference_hand_length_mm,
+                   GLOVE.hub.placement.reference_hand_breadth_mm)
+MULTIPLIER = 3
+NOMINAL_TABLES = build_tunnel_tables(GLOVE, MULTIPLIER)
+
+
+def biases(rng: np.random.Generator, same: bool) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """About 2 degrees and 1 mm per tunnel (rotation about the tunnel's centroid)."""
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for d in DIGITS:
+        if same and out:
+            out[d] = next(iter(out.values()))
+            continue
+        axis = rng.normal(size=3)
+        r = Rotation.from_rotvec(np.radians(2.0) * axis / np.linalg.norm(axis)).as_matrix()
+        c = GLOVE.tunnel(d).points_mm.mean(axis=0)
+        shift = rng.normal(size=3)
+        out[d] = (r, c - r @ c + 1.0 * shift / np.linalg.norm(shift))
+    return out
+
+
+def session(bias: dict[str, tuple[np.ndarray, np.ndarray]], n_frames: int, seed: int,
+            registered: bool = False) -> list[AlignmentFrame]:
+    """Frames of fibers in biased tunnels, as the nominal tables see them.
+
+    ``registered=False``: each fiber as an exact registration against the CAD
+    tunnel would place it (the true fiber moved by the inverse bias), which
+    isolates the estimator. ``True``: through ``register_fiber`` at x3, whose
+    own slide error (up to ~0.5 mm along a curved tunnel, i.e. a few tenths
+    of a degree) then adds to the estimate.
+    """
+    rng = np.random.default_rng(seed)
+    true_tunnels = {
+        d: TunnelSpec(d, GLOVE.tunnel(d).points_mm @ r.T + t, GLOVE.tunnel(d).search_range)
+        for d, (r, t) in bias.items()
+    }
+    frames = []
+    for _ in range(n_frames):
+        theta = np.zeros(28)
+        lo, hi = LOWER_LIMITS[6:26], UPPER_LIMITS[6:26]
+        theta[6:26] = lo + (hi - lo) * rng.uniform(0.15, 0.6, 20)
+        pose = forward(SHAPE, root_for_placement(GLOVE.hub.placement, theta))
+        fibers, markers = {}, {}
+        for d in DIGITS:
+            truth = route_fiber(pose, d, true_tunnels[d], GLOVE.fiber).points_mm
+            if not registered:
+                rb, tb = bias[d]
+                fibers[d] = (truth - tb) @ rb
+            # The fiber as its own shape sensor sees it: in an arbitrary local frame.
+            r_local = Rotation.random(random_state=rng.integers(1 << 31)).as_matrix()
+            local = truth @ r_local.T + rng.normal(0, 50, 3)
+            if registered:
+                reg = register_fiber(local, NOMINAL_TABLES[d])
+                assert reg.ok
+                fibers[d] = reg.fiber_hub_mm
+            roles = ["distal", "intermediate"] + ([] if d == "thumb" else ["proximal"])
+            markers[d] = np.array([pose.locators[LOCATOR_INDEX[f"{d}_{role}"]] for role in roles])
+        frames.append(AlignmentFrame(fibers, markers))
+    return frames
+
+
+@pytest.mark.parametrize("scope", ["digit", "glove"])
+def test_injected_tunnel_bias_is_recovered(scope: str) -> None:
+    bias = biases(np.random.default_rng(11), same=(scope == "glove"))
+    frames = session(bias, 8, seed=12)
+    # One loop marker occluded in a frame: dropped, not used as data.
+    frames[0].markers["index"][1] = np.nan
+    result = estimate_tunnel_alignment(frames, DIGITS, scope=scope)  # type: ignore[arg-type]
+    for d in DIGITS:
+        r, t = result.transforms[d]
+        rb, tb = bias[d]
+        angle = np.degrees(Rotation.from_matrix(r @ rb.T).magnitude())
+        # Compare the transforms where they act: over the tunnel's own points.
+        moved = np.max(np.linalg.norm(GLOVE.tunnel(d).points_mm @ (r - rb).T + (t - tb), axis=1))
+        assert angle < 0.1 and moved < 0.1, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
+    assert result.rms_after_mm < 0.05 < result.rms_before_mm
+
+
+def test_bias_through_registration_is_recovered_to_its_slide_error() -> None:
+    """End to end at x3: the estimate carries registration's own slide error.
+
+    Measured (seed 12, 40 frames): 0.07-0.42 deg and 0.14-0.68 mm against the
+    injected bias, while the RMS at the markers drops from ~2 mm to a few
+    tenths; the bound below is that, with a margin.
+    """
+    bias = biases(np.random.default_rng(11), same=False)
+    result = estimate_tunnel_alignment(session(bias, 40, seed=12, registered=True), DIGITS)
+    for d in DIGITS:
+        r, t = result.transforms[d]
+        rb, tb = bias[d]
+        angle = np.degrees(Rotation.from_matrix(r @ rb.T).magnitude())
+        moved = np.max(np.linalg.norm(GLOVE.tunnel(d).points_mm @ (r - rb).T + (t - tb), axis=1))
+        assert angle < 0.6 and moved < 1.0, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
+    assert result.rms_after_mm < 0.4 < 1.5 < result.rms_before_mm
+
+
+def test_corrected_tables_reproduce_the_precomputation() -> None:
+    bias = biases(np.random.default_rng(13), same=False)
+    result = estimate_tunnel_alignment(session(bias, 6, seed=14), DIGITS)
+    corrected = build_tunnel_tables(GLOVE, MULTIPLIER, alignment=result.transforms)
+    biased_glove = dataclasses.replace(GLOVE, hub=dataclasses.replace(GLOVE.hub, tunnels={
+        d: TunnelSpec(d, GLOVE.tunnel(d).points_mm @ r.T + t, GLOVE.tunnel(d).search_range)
+        for d, (r, t) in bias.items()}))
+    direct = build_tunnel_tables(biased_glove, MULTIPLIER)
+    for d in DIGITS:
+        assert np.max(np.abs(corrected[d].points_mm - direct[d].points_mm)) < 0.1
+        assert np.max(np.abs(corrected[d].curvature_per_mm - direct[d].curvature_per_mm)) < 1e-6
+
+
+def test_too_few_markers_is_a_clear_error() -> None:
+    frames = session(biases(np.random.default_rng(1), same=True), 1, seed=2)
+    with pytest.raises(ValueError, match="thumb needs at least 6 visible loop markers"):
+        estimate_tunnel_alignment(frames, DIGITS)
