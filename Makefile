@@ -19,13 +19,28 @@ help:
 
 setup: $(STAMP)
 
+# $(STAMP) = host package installed + protobuf code generated; everything that
+# needs the package depends on it.
+PIP_STAMP := $(VENV)/.pip-stamp
+PROTO_FILES := $(sort $(shell find proto -name '*.proto'))
+CODEGEN := host/fiberhand/recording/codegen.py
+PB_MANIFEST := host/fiberhand/recording/_pb/MANIFEST.json
+
 # The venv is rebuilt when the package's dependencies change.
-$(STAMP): host/pyproject.toml
+$(PIP_STAMP): host/pyproject.toml
 	@$(PYTHON) -c "import venv, ensurepip" 2>/dev/null || { \
 	  echo "installing python3-venv"; apt-get update -qq && apt-get install -y -qq python3-venv; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e 'host[dev]'
+	@touch $@
+
+# Python protobuf classes from proto/ (gitignored), regenerated when a .proto,
+# the generator or the pinned tools change; host/fiberhand/recording/README.md.
+$(PB_MANIFEST): $(PIP_STAMP) $(PROTO_FILES) $(CODEGEN)
+	$(PY) $(CODEGEN)
+
+$(STAMP): $(PIP_STAMP) $(PB_MANIFEST)
 	@touch $@
 
 demo: $(STAMP)
