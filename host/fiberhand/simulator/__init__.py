@@ -7,6 +7,8 @@
 - `retarget`: Leap recordings retargeted onto a subject (per-frame fit to
   scaled bone directions, 60 Hz), phase "manipulation".
 - `rom`: the scripted range-of-motion protocol, phase "range_of_motion".
+- `sensor`: the glove and interrogator error sources (per glove, per don,
+  per frame), each with a default, a reason and a switch.
 - `data`: where the input data lives (``<repo>/data``).
 
 See README.md.
@@ -33,6 +35,17 @@ from fiberhand.simulator.retarget import (
     retarget_recording,
 )
 from fiberhand.simulator.rom import ContactSolve, pinch_pose, rom_motion, side_rub_pose
+from fiberhand.simulator.sensor import (
+    DEFAULT_ERROR_SOURCES,
+    ErrorModel,
+    ErrorSource,
+    GloveInstance,
+    Interrogator,
+    SessionState,
+    glove_instance,
+    session_state,
+    shifted_loops,
+)
 from fiberhand.simulator.subjects import (
     BONE_SD_FRACTION,
     GLOVE_HAND_LENGTH_RANGE_MM,
@@ -44,6 +57,8 @@ from fiberhand.simulator.subjects import (
 )
 
 __all__ = [
+    "DEFAULT_ERROR_SOURCES", "ErrorModel", "ErrorSource", "GloveInstance", "Interrogator",
+    "SessionState", "glove_instance", "session_state", "shifted_loops",
     "BONE_SD_FRACTION", "DEFAULT_DATA_DIR", "GLOVE_HAND_LENGTH_RANGE_MM", "LEAP_TO_WORLD",
     "PHASES", "RATE_HZ", "AnsurHands", "ContactSolve", "DataNotFoundError", "LeapRecording",
     "Motion", "MotionFlag", "MotionFormatError", "MotionStep", "ResidualWeights",

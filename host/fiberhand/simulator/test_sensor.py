@@ -1,0 +1,141 @@
+"""The simulated glove and interrogator against independent oracles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.glove import DIGITS, load_glove
+from fiberhand.handmodel import LOCATOR_INDEX, forward, neutral_pose, scale_hand
+from fiberhand.shape import reconstruct_shape, wavelengths_from_curve
+from fiberhand.simulator.sensor import (
+    DEFAULT_ERROR_SOURCES,
+    ErrorModel,
+    Interrogator,
+    glove_instance,
+    session_state,
+    shifted_loops,
+)
+
+GLOVE = load_glove()
+SHAPE = scale_hand(GLOVE.hub.placement.reference_hand_length_mm,
+                   GLOVE.hub.placement.reference_hand_breadth_mm)
+
+
+def only(name: str) -> ErrorModel:
+    return ErrorModel.clean().with_source(name, enabled=True)
+
+
+def true_fibers(theta: np.ndarray) -> dict[str, np.ndarray]:
+    pose = forward(SHAPE, root_for_placement(GLOVE.hub.placement, theta))
+    return {d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber).points_mm for d in DIGITS}
+
+
+def test_clean_world_changes_nothing_and_reconstructs_the_curve() -> None:
+    clean = ErrorModel.clean()
+    inst = glove_instance(GLOVE, 7, clean)
+    state = session_state(GLOVE, 3, clean)
+    for d in DIGITS:
+        assert np.array_equal(inst.tunnels[d].points_mm, GLOVE.tunnel(d).points_mm)
+        assert np.array_equal(inst.fibers[d].core_angles_rad, GLOVE.fiber.core_angles_rad)
+        assert inst.fibers[d].core_offset_mm == GLOVE.fiber.core_offset_mm
+        assert np.all(state.loop_shift_mm[d] == 0.0)
+    assert np.array_equal(state.placement.rotation, GLOVE.hub.placement.rotation)
+    fibers = true_fibers(neutral_pose())
+    wl, valid = Interrogator(inst, clean, seed=1).read(fibers, 0.0)
+    assert wl.shape == (5, 26, 3) and valid.all()
+    for k, digit in enumerate(DIGITS):
+        # The nominal forward model with the glove's roll reference: nothing added.
+        x = fibers[digit]
+        n1 = np.cross(x[1] - x[0], inst.roll_reference[digit])
+        expected = wavelengths_from_curve(x, n1 / np.linalg.norm(n1), GLOVE.fiber).T
+        np.testing.assert_array_equal(wl[k], expected)
+        # And the reference reconstructs a shape from it (its accuracy is the
+        # shape module's business: at neutral, 10 mm gratings leave 1-4 mm).
+        assert reconstruct_shape(wl[k].T, GLOVE.fiber).ok
+
+
+def test_noise_has_the_stated_rms() -> None:
+    fibers = true_fibers(neutral_pose())
+    inst = glove_instance(GLOVE, 7, ErrorModel.clean())
+    clean, _ = Interrogator(inst, ErrorModel.clean(), seed=1).read(fibers, 0.0)
+    noisy = Interrogator(inst, only("wavelength_noise_pm"), seed=2)
+    diffs = np.array([noisy.read(fibers, k / 60.0)[0] - clean for k in range(40)])
+    assert np.std(diffs) == pytest.approx(DEFAULT_ERROR_SOURCES["wavelength_noise_pm"].magnitude,
+                                          rel=0.05)
+    assert abs(np.mean(diffs)) < 0.05
+
+
+def test_temperature_drift_is_common_mode_and_thermal() -> None:
+    fibers = true_fibers(neutral_pose())
+    inst = glove_instance(GLOVE, 7, ErrorModel.clean())
+    clean, _ = Interrogator(inst, ErrorModel.clean(), seed=1).read(fibers, 0.0)
+    warm = Interrogator(inst, only("temperature_drift_k"), seed=3)
+    temps = []
+    for k in range(600):
+        wl, _ = warm.read(fibers, float(k))  # 1 s steps over 10 min
+        temps.append(warm.temperature_k)
+        shift = wl - clean
+        # lambda_nominal * thermal * dT on every core of every grating.
+        f = GLOVE.fiber
+        expected = f.bragg_nominal_pm * f.thermal_coeff_per_k * warm.temperature_k
+        np.testing.assert_allclose(shift, np.broadcast_to(expected[None, :, None], shift.shape),
+                                   atol=1e-6)
+    assert 0.3 < np.std(temps) < 2.0  # stationary RMS 1 K, 10 correlation times
+
+
+def test_lost_peaks_are_exactly_those_outside_the_window() -> None:
+    theta = neutral_pose()
+    theta[10:14] = np.radians([85.0, 0.0, 100.0, 70.0])  # index in a tight curl
+    fibers = true_fibers(theta)
+    inst = glove_instance(GLOVE, 7, ErrorModel.clean())
+    clean, valid_all = Interrogator(inst, ErrorModel.clean(), seed=1).read(fibers, 0.0)
+    assert valid_all.all()
+    wl, valid = Interrogator(inst, only("peak_loss"), seed=1).read(fibers, 0.0)
+    outside = np.abs(clean - GLOVE.fiber.bragg_nominal_pm[None, :, None]) > 1400.0
+    assert outside[1].any(), "the curl should push some index peaks out of their window"
+    assert np.array_equal(~valid, outside)
+    assert np.all(np.isnan(wl[~valid])) and np.array_equal(wl[valid], clean[valid])
+
+
+def test_glove_bias_is_per_glove_with_the_stated_spread() -> None:
+    model = ErrorModel()
+    a, b = glove_instance(GLOVE, 5, model), glove_instance(GLOVE, 5, model)
+    assert all(np.array_equal(a.tunnels[d].points_mm, b.tunnels[d].points_mm) for d in DIGITS)
+    angles = []
+    for seed in range(200):
+        inst = glove_instance(GLOVE, seed, model)
+        for d in DIGITS:
+            r, t = inst.tunnel_bias[d]
+            angles.append(Rotation.from_matrix(r).as_rotvec())
+            # The rotation is about the tunnel's centroid: it moves by t's random part only.
+            c = GLOVE.tunnel(d).points_mm.mean(axis=0)
+            assert np.linalg.norm(r @ c + t - c) < 6 * 0.3
+    rms_deg = np.degrees(np.sqrt(np.mean(np.square(angles))))
+    assert rms_deg == pytest.approx(0.8, rel=0.1)
+
+
+def test_loop_shift_moves_loops_sideways_only() -> None:
+    state = session_state(GLOVE, 11, only("loop_shift_mm"))
+    pose = forward(SHAPE, root_for_placement(GLOVE.hub.placement, neutral_pose()))
+    moved = shifted_loops(pose, state)
+    for d, digit in enumerate(DIGITS):
+        distal = LOCATOR_INDEX[f"{digit}_distal"]
+        assert np.array_equal(moved.locators[distal], pose.locators[distal])
+        delta = moved.locators[LOCATOR_INDEX[f"{digit}_intermediate"]] - pose.locators[
+            LOCATOR_INDEX[f"{digit}_intermediate"]]
+        assert abs(delta @ pose.segment_rotation[d, 1, :, 0]) < 1e-12  # not along the bone
+        assert np.linalg.norm(delta) == pytest.approx(abs(state.loop_shift_mm[digit][0]))
+    other = session_state(GLOVE, 12, only("loop_shift_mm"))
+    assert not np.array_equal(other.loop_shift_mm["index"], state.loop_shift_mm["index"])
+
+
+def test_error_model_rejects_unknown_and_bad_settings() -> None:
+    with pytest.raises(KeyError, match="unknown error source 'humidity'"):
+        ErrorModel().with_source("humidity", enabled=True)
+    with pytest.raises(ValueError, match="magnitude must be finite"):
+        ErrorModel().with_source("wavelength_noise_pm", magnitude=float("nan"))
+    assert ErrorModel().with_source("wavelength_noise_pm", enabled=False).magnitude(
+        "wavelength_noise_pm") == 0.0
