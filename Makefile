@@ -56,7 +56,7 @@ lint: $(STAMP)
 	$(PY) -m mypy --config-file host/pyproject.toml host/fiberhand tools
 
 clean:
-	rm -rf build
+	rm -rf build host/fiberhand/recording/_pb
 
 # Independent peer check against Meta's Momentum (issue 3 §5; tools/peer_check/README.md).
 # Optional, never part of `make test`: it builds its own build/peer-venv with Python
