@@ -43,6 +43,23 @@ def biases(rng: np.random.Generator, same: bool) -> dict[str, tuple[np.ndarray, 
     return out
 
 
+def biased_tunnels(bias: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, TunnelSpec]:
+    return {
+        d: TunnelSpec(d, GLOVE.tunnel(d).points_mm @ r.T + t, GLOVE.tunnel(d).search_range)
+        for d, (r, t) in bias.items()
+    }
+
+
+def transform_error(digit: str, estimate: tuple[np.ndarray, np.ndarray],
+                    bias: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """Angle (deg) between the rotations, and the largest displacement (mm) between the
+    transforms where they act: over the tunnel's own points."""
+    (r, t), (rb, tb) = estimate, bias
+    angle = float(np.degrees(Rotation.from_matrix(r @ rb.T).magnitude()))
+    moved = np.linalg.norm(GLOVE.tunnel(digit).points_mm @ (r - rb).T + (t - tb), axis=1)
+    return angle, float(np.max(moved))
+
+
 def session(bias: dict[str, tuple[np.ndarray, np.ndarray]], n_frames: int, seed: int,
             registered: bool = False) -> list[AlignmentFrame]:
     """Frames of fibers in biased tunnels, as the nominal tables see them.
@@ -54,10 +71,7 @@ def session(bias: dict[str, tuple[np.ndarray, np.ndarray]], n_frames: int, seed:
     of a degree) then adds to the estimate.
     """
     rng = np.random.default_rng(seed)
-    true_tunnels = {
-        d: TunnelSpec(d, GLOVE.tunnel(d).points_mm @ r.T + t, GLOVE.tunnel(d).search_range)
-        for d, (r, t) in bias.items()
-    }
+    true_tunnels = biased_tunnels(bias)
     frames = []
     for _ in range(n_frames):
         theta = np.zeros(28)
@@ -91,11 +105,7 @@ def test_injected_tunnel_bias_is_recovered(scope: str) -> None:
     frames[0].markers["index"][1] = np.nan
     result = estimate_tunnel_alignment(frames, DIGITS, scope=scope)  # type: ignore[arg-type]
     for d in DIGITS:
-        r, t = result.transforms[d]
-        rb, tb = bias[d]
-        angle = np.degrees(Rotation.from_matrix(r @ rb.T).magnitude())
-        # Compare the transforms where they act: over the tunnel's own points.
-        moved = np.max(np.linalg.norm(GLOVE.tunnel(d).points_mm @ (r - rb).T + (t - tb), axis=1))
+        angle, moved = transform_error(d, result.transforms[d], bias[d])
         assert angle < 0.1 and moved < 0.1, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
     assert result.rms_after_mm < 0.05 < result.rms_before_mm
 
@@ -110,10 +120,7 @@ def test_bias_through_registration_is_recovered_to_its_slide_error() -> None:
     bias = biases(np.random.default_rng(11), same=False)
     result = estimate_tunnel_alignment(session(bias, 40, seed=12, registered=True), DIGITS)
     for d in DIGITS:
-        r, t = result.transforms[d]
-        rb, tb = bias[d]
-        angle = np.degrees(Rotation.from_matrix(r @ rb.T).magnitude())
-        moved = np.max(np.linalg.norm(GLOVE.tunnel(d).points_mm @ (r - rb).T + (t - tb), axis=1))
+        angle, moved = transform_error(d, result.transforms[d], bias[d])
         assert angle < 0.6 and moved < 1.0, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
     assert result.rms_after_mm < 0.4 < 1.5 < result.rms_before_mm
 
@@ -122,9 +129,8 @@ def test_corrected_tables_reproduce_the_precomputation() -> None:
     bias = biases(np.random.default_rng(13), same=False)
     result = estimate_tunnel_alignment(session(bias, 6, seed=14), DIGITS)
     corrected = build_tunnel_tables(GLOVE, MULTIPLIER, alignment=result.transforms)
-    biased_glove = dataclasses.replace(GLOVE, hub=dataclasses.replace(GLOVE.hub, tunnels={
-        d: TunnelSpec(d, GLOVE.tunnel(d).points_mm @ r.T + t, GLOVE.tunnel(d).search_range)
-        for d, (r, t) in bias.items()}))
+    biased_glove = dataclasses.replace(
+        GLOVE, hub=dataclasses.replace(GLOVE.hub, tunnels=biased_tunnels(bias)))
     direct = build_tunnel_tables(biased_glove, MULTIPLIER)
     for d in DIGITS:
         assert np.max(np.abs(corrected[d].points_mm - direct[d].points_mm)) < 0.1
