@@ -12,8 +12,11 @@ Placement (estimates, scaled by hand length L so they follow `HandShape`):
   (``shape.locator_fraction`` along the bone, ``shape.locator_height_mm``
   dorsal), i.e. on the fiber loop. The thumb has no ``_proximal`` locator.
 - ``thumb_metacarpal``: on the thumb metacarpal (segment 0) at 0.6 of the
-  bone, 0.045 L along its dorsal (thumbnail-side) axis: over the fiber where
-  it runs along the first metacarpal.
+  bone, 0.045 L along its dorsal (thumbnail-side) axis. Glove v1 has no
+  fiber loop there (the thumb fiber leaves the MCP for the hub's radial
+  entrance, about 20 mm away), so this marker is on the skin, not on the
+  fiber: it counts for the thumb's validity and the fit, not for
+  fiber-to-marker.
 - ``thumb_cmc``: fixed on the palm body over the thumb CMC joint,
   ``base_mm[thumb] + (0, 0.03, 0.03) L`` (radial, dorsal).
 - ``dorsum_index_mcp``, ``dorsum_pinky_mcp``: on the palm body 0.05 L dorsal
@@ -99,7 +102,7 @@ def _build_marker_set() -> dict[str, MarkerSpec]:
             if name in LOCATOR_INDEX:
                 rows.append(MarkerSpec(name, d, "locator", True, locator=name))
         if d == "thumb":
-            rows.append(MarkerSpec("thumb_metacarpal", d, "segment", True, segment=0,
+            rows.append(MarkerSpec("thumb_metacarpal", d, "segment", False, segment=0,
                                    fraction=0.6, offset_per_l=(0.0, 0.0, 0.045)))
             rows.append(MarkerSpec("thumb_cmc", d, "palm", False, anchor="base:thumb",
                                    offset_per_l=(0.0, 0.03, 0.03)))

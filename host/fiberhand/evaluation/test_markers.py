@@ -93,5 +93,5 @@ def test_digit_markers_validity_and_on_fiber_selection() -> None:
     del markers["ring_distal"]  # missing = occluded
     on_fiber, valid = digit_markers(markers)
     assert valid.tolist() == [False, True, True, False, True]
-    assert [m.shape[0] for m in on_fiber] == [3, 3, 3, 3, 3]
+    assert [m.shape[0] for m in on_fiber] == [2, 3, 3, 3, 3]
     assert np.isnan(on_fiber[3]).any() and np.all(np.isfinite(on_fiber[0]))

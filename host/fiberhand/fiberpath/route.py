@@ -40,8 +40,10 @@ FloatArray = NDArray[np.float64]
 #: Length of the straight run along the distal phalanx behind the distal
 #: grating (mm): longer than the paper's 5-sample direction baseline.
 DISTAL_RUN_MM = 6.0
-#: Dense sampling step of the path before arc-length resampling (mm).
-DENSE_STEP_MM = 0.05
+#: Dense sampling step of the path before arc-length resampling (mm). The
+#: chord of a 0.2 mm step on the tightest wrap (about 8 mm radius) is 0.6 um
+#: off the arc; measured against 0.05 mm: points within 0.3 um.
+DENSE_STEP_MM = 0.2
 
 
 @dataclass(frozen=True)
@@ -175,11 +177,11 @@ def _wrapped_spline(
     it along its normal) becomes a point the curve goes through; repeated until
     none is violated (at most one pass per knuckle).
     """
-    wrapped: set[int] = set()
+    wrapped: dict[int, FloatArray] = {}  # knuckle -> the point the curve is lifted to
     for _ in range(len(knuckles) + 1):
         pts = [a]
         for i, loop in enumerate([*loops, b]):
-            pts += [k for j, (n, k, _) in enumerate(knuckles) if n == i and j in wrapped]
+            pts += [wrapped[j] for j, (n, _, _) in enumerate(knuckles) if n == i and j in wrapped]
             pts.append(loop)
         knots = np.vstack(pts)
         chord = np.linalg.norm(np.diff(knots, axis=0), axis=1)
@@ -187,8 +189,15 @@ def _wrapped_spline(
         spline = CubicSpline(u, knots, bc_type=((1, _unit(ta)), (1, _unit(tb))))
         n_dense = max(int(np.ceil(1.5 * u[-1] / DENSE_STEP_MM)), 2)
         dense = spline(np.linspace(0.0, u[-1], n_dense + 1))
-        inside = [j for j, (_, k, normal) in enumerate(knuckles) if j not in wrapped
-                  and (k - dense[np.argmin(np.linalg.norm(dense - k, axis=1))]) @ normal > 0.0]
+        inside = {}
+        for j, (_, k, normal) in enumerate(knuckles):
+            closest = dense[np.argmin(np.linalg.norm(dense - k, axis=1))]
+            depth = float((k - closest) @ normal)
+            if j not in wrapped and depth > 0.0:
+                # Lift the curve along the knuckle's normal where it crosses it;
+                # keeping its side position (a fiber beside the crest is not
+                # pulled onto it).
+                inside[j] = closest + depth * normal
         if not inside:
             return np.asarray(dense)
         wrapped.update(inside)

@@ -9,8 +9,8 @@ Three lifetimes, as on a real glove:
   little differently after every doff/don, and the fiber rests off-centre in
   each fabric loop;
 - the frame (`Interrogator.read`): wavelength noise, common-mode temperature
-  drift, and peaks that leave their channel window at tight bends, which the
-  interrogator reports as lost.
+  drift, and peaks that merge with a neighbour at tight bends (or leave the
+  source spectrum), which the interrogator reports as lost.
 
 Bending strain per core comes from the true fiber curve through the same
 forward model the reference inverts (`fiberhand.shape.wavelengths_from_curve`),
@@ -77,9 +77,24 @@ DEFAULT_ERROR_SOURCES: Mapping[str, ErrorSource] = {
         True, 1.0, "K RMS, slow random walk",
         "skin-to-room temperature change along the glove over a session; common to all cores"),
     "peak_loss": ErrorSource(
+        True, 300.0, "pm, peak resolution",
+        "the interrogator tracks each peak from frame to frame, so a peak may leave its "
+        "nominal 3 nm slot; two peaks of one core closer than this (FBG bandwidth about "
+        "0.2 nm) merge and both are reported lost, as is a peak beyond the source spectrum "
+        "(one slot past the first and last nominal wavelength). The paper names this peak "
+        "merging at tight bend radii"),
+    "frame_gaps": ErrorSource(
+        True, 6.0, "gaps per minute",
+        "the glove stream drops runs of 2-30 frames (USB/radio hiccups, buffer overruns); "
+        "registration and IK must restart after them"),
+    "marker_noise_mm": ErrorSource(
+        True, 0.15, "mm RMS per axis",
+        "mocap marker jitter; OptiTrack Prime-class systems quote about 0.2 mm 3D accuracy "
+        "in a calibrated volume"),
+    "marker_occlusion": ErrorSource(
         True, 1.0, "flag (1 = on)",
-        "a peak shifted beyond its channel window (+-1.4 nm) is not found by the interrogator "
-        "and is reported lost, not as a wrong value"),
+        "markers hidden from the cameras by the hand or a held object, or merged with a "
+        "neighbour (`mocap.MocapSystem`), are missing from the capture"),
 }
 
 
@@ -188,6 +203,41 @@ def shifted_loops(pose: HandPose, state: SessionState) -> HandPose:
     return dataclasses.replace(pose, locators=locators)
 
 
+def lost_peaks(wl: FloatArray, nominal_pm: FloatArray, resolution_pm: float) -> BoolArray:
+    """Peaks (n_gratings, n_cores) a tracking interrogator cannot report.
+
+    Per core: two peaks closer than ``resolution_pm`` merge (both lost); a peak
+    more than one nominal slot outside the grating comb leaves the spectrum.
+    """
+    slot = float(np.median(np.diff(nominal_pm)))
+    lo, hi = float(nominal_pm.min()) - slot, float(nominal_pm.max()) + slot
+    lost = (wl < lo) | (wl > hi)
+    for c in range(wl.shape[1]):
+        order = np.argsort(wl[:, c])
+        close = np.diff(wl[order, c]) < resolution_pm
+        merged = np.zeros(wl.shape[0], dtype=bool)
+        merged[:-1] |= close
+        merged[1:] |= close
+        lost[order, c] |= merged
+    return lost
+
+
+def with_tip_run(curve: FloatArray) -> FloatArray:
+    """The curve plus one straight sample past its distal end.
+
+    The fiber continues a little into the fingertip fixture beyond its last
+    grating; without that run a curve sampled at exact 1 mm steps of arc is
+    a hair shorter, as a polyline, than the gratings' span.
+    """
+    tangent = curve[-1] - curve[-2]
+    return np.vstack([curve, curve[-1] + tangent])
+
+
+#: Fine step of the forward model (mm): wavelengths within 1e-4 pm of a
+#: 0.02 mm step (measured), far below the interrogator noise, at half the cost of 0.1.
+FORWARD_STEP_MM = 0.25
+
+
 class Interrogator:
     """Reads the five fibers: wavelengths (5, 26, 3) pm and valid flags, frame-level errors.
 
@@ -232,10 +282,12 @@ class Interrogator:
             tangent = curve[1] - curve[0]
             n1 = np.cross(tangent, self._instance.roll_reference[digit])
             n1 /= np.linalg.norm(n1)
-            wl = wavelengths_from_curve(curve, n1, fiber, self._temperature_k).T  # (26, 3)
+            wl = wavelengths_from_curve(with_tip_run(curve), n1, fiber, self._temperature_k,
+                                        max_step_mm=FORWARD_STEP_MM).T
             wl = wl + noise * self._rng.normal(size=wl.shape)
-            inside = np.abs(wl - fiber.bragg_nominal_pm[:, None]) <= fiber.channel_half_width_pm
-            lost = ~inside if self._model.magnitude("peak_loss") > 0.0 else np.zeros_like(inside)
+            resolution = self._model.magnitude("peak_loss")
+            lost = lost_peaks(wl, fiber.bragg_nominal_pm, resolution) if resolution > 0.0 \
+                else np.zeros(wl.shape, dtype=bool)
             wavelengths[d] = np.where(lost, np.nan, wl)
             valid[d] = ~lost
         return wavelengths, valid

@@ -12,11 +12,14 @@ from fiberhand.handmodel import LOCATOR_INDEX, forward, neutral_pose, scale_hand
 from fiberhand.shape import reconstruct_shape, wavelengths_from_curve
 from fiberhand.simulator.sensor import (
     DEFAULT_ERROR_SOURCES,
+    FORWARD_STEP_MM,
     ErrorModel,
     Interrogator,
     glove_instance,
+    lost_peaks,
     session_state,
     shifted_loops,
+    with_tip_run,
 )
 
 GLOVE = load_glove()
@@ -50,7 +53,8 @@ def test_clean_world_changes_nothing_and_reconstructs_the_curve() -> None:
         # The nominal forward model with the glove's roll reference: nothing added.
         x = fibers[digit]
         n1 = np.cross(x[1] - x[0], inst.roll_reference[digit])
-        expected = wavelengths_from_curve(x, n1 / np.linalg.norm(n1), GLOVE.fiber).T
+        expected = wavelengths_from_curve(with_tip_run(x), n1 / np.linalg.norm(n1), GLOVE.fiber,
+                                          max_step_mm=FORWARD_STEP_MM).T
         np.testing.assert_array_equal(wl[k], expected)
         # And the reference reconstructs a shape from it (its accuracy is the
         # shape module's business: at neutral, 10 mm gratings leave 1-4 mm).
@@ -86,7 +90,33 @@ def test_temperature_drift_is_common_mode_and_thermal() -> None:
     assert 0.3 < np.std(temps) < 2.0  # stationary RMS 1 K, 10 correlation times
 
 
-def test_lost_peaks_are_exactly_those_outside_the_window() -> None:
+def _merged_or_outside(wl: np.ndarray, resolution: float) -> np.ndarray:
+    """Brute force: a peak is lost if another peak of its core is within the resolution,
+    or it lies more than one 3 nm slot outside the nominal comb."""
+    nominal = GLOVE.fiber.bragg_nominal_pm
+    lost = (wl < nominal.min() - 3000.0) | (wl > nominal.max() + 3000.0)
+    for c in range(wl.shape[1]):
+        for k in range(wl.shape[0]):
+            others = np.delete(wl[:, c], k)
+            lost[k, c] |= bool(np.any(np.abs(others - wl[k, c]) < resolution))
+    return lost
+
+
+def test_lost_peaks_merge_or_leave_the_spectrum() -> None:
+    nominal = GLOVE.fiber.bragg_nominal_pm
+    assert np.allclose(np.diff(nominal), 3000.0)
+    wl = np.repeat(nominal[:, None], 3, axis=1)
+    wl[4, 0] = nominal[5] - 100.0  # merges with grating 5 of the same core
+    wl[0, 1] = nominal.min() - 3100.0  # beyond the spectrum
+    wl[10, 2] = nominal[11] - 250.0  # 250 pm from its neighbour: merged
+    wl[20, 2] = nominal[21] - 350.0  # 350 pm: resolved
+    lost = lost_peaks(wl, nominal, 300.0)
+    assert sorted(zip(*np.nonzero(lost), strict=True)) == [(0, 1), (4, 0), (5, 0), (10, 2),
+                                                            (11, 2)]
+    assert np.array_equal(lost, _merged_or_outside(wl, 300.0))
+
+
+def test_interrogator_loses_exactly_the_merged_peaks_of_a_tight_curl() -> None:
     theta = neutral_pose()
     theta[10:14] = np.radians([85.0, 0.0, 100.0, 70.0])  # index in a tight curl
     fibers = true_fibers(theta)
@@ -94,9 +124,9 @@ def test_lost_peaks_are_exactly_those_outside_the_window() -> None:
     clean, valid_all = Interrogator(inst, ErrorModel.clean(), seed=1).read(fibers, 0.0)
     assert valid_all.all()
     wl, valid = Interrogator(inst, only("peak_loss"), seed=1).read(fibers, 0.0)
-    outside = np.abs(clean - GLOVE.fiber.bragg_nominal_pm[None, :, None]) > 1400.0
-    assert outside[1].any(), "the curl should push some index peaks out of their window"
-    assert np.array_equal(~valid, outside)
+    expected = np.stack([_merged_or_outside(clean[d], 300.0) for d in range(5)])
+    assert expected[1].any(), "the curl should merge some index peaks"
+    assert np.array_equal(~valid, expected)
     assert np.all(np.isnan(wl[~valid])) and np.array_equal(wl[valid], clean[valid])
 
 
