@@ -79,3 +79,24 @@ def leap_arrays_from_theta(
         "direction": direction.astype(np.float32),
         "hand_type": np.array(hand_type),
     }
+
+
+def short_session(path: Any, model: Any, seconds: float = 0.25, seed: int = 4) -> tuple[Any, Any]:
+    """Simulate the first ``seconds`` of subject 0's range of motion to ``path``.
+
+    Returns (subject, read_session(path)); glove seed 1, don seed 2.
+    """
+    from fiberhand.glove import load_glove
+    from fiberhand.recording import read_session
+    from fiberhand.simulator.motion import truncate
+    from fiberhand.simulator.rom import rom_motion
+    from fiberhand.simulator.sensor import glove_instance, session_state
+    from fiberhand.simulator.session import simulate_session
+    from fiberhand.simulator.subjects import sample_subjects
+
+    glove = load_glove()
+    subject = sample_subjects(1, 0)[0]
+    motion = truncate(rom_motion(subject.true_shape), seconds)
+    simulate_session(path, glove, glove_instance(glove, 1, model), subject, 0,
+                     session_state(glove, 2, model), motion, model, seed)
+    return subject, read_session(path)

@@ -242,3 +242,50 @@ def parse_leap(arrays: Mapping[str, Any], name: str = "<leap>") -> LeapRecording
         hand_type="left" if hand == "left" else "right",
         valid=valid,
     )
+
+
+def min_jerk(s: FloatArray) -> FloatArray:
+    """Minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 of s in [0, 1] (clipped)."""
+    s = np.clip(s, 0.0, 1.0)
+    return np.asarray(s**3 * (10.0 - 15.0 * s + 6.0 * s * s))
+
+
+def concatenate(motions: list[Motion], transition_s: float = 0.5) -> Motion:
+    """Play ``motions`` (same phase and rate) one after another as one `Motion`.
+
+    Between two motions the hand moves from the last pose of one to the
+    first of the next in ``transition_s`` with a minimum-jerk profile (no
+    jumps a real hand could not make); transition frames carry the `GAP`
+    flag and a NaN residual. The source joins the sources with "+".
+    """
+    if not motions:
+        raise ValueError("nothing to concatenate")
+    rate, phase = motions[0].rate_hz, motions[0].phase
+    if any(m.rate_hz != rate or m.phase != phase for m in motions):
+        raise ValueError("motions to concatenate need one rate and one phase")
+    k_move = int(round(transition_s * rate))
+    thetas, residuals, flags = [motions[0].theta], [motions[0].residual_mm], [motions[0].flags]
+    for prev, nxt in zip(motions, motions[1:], strict=False):
+        if k_move:
+            s = min_jerk(np.arange(1, k_move + 1) / (k_move + 1))
+            a, b = prev.theta[-1], nxt.theta[0]
+            thetas.append(a + s[:, None] * (b - a))
+            residuals.append(np.full(k_move, np.nan))
+            flags.append(np.full(k_move, MotionFlag.GAP, dtype=np.uint8))
+        thetas.append(nxt.theta)
+        residuals.append(nxt.residual_mm)
+        flags.append(nxt.flags)
+    theta = np.concatenate(thetas)
+    return Motion(
+        t=np.arange(theta.shape[0], dtype=np.float64) / rate, theta=theta,
+        source="+".join(m.source for m in motions), phase=phase, rate_hz=rate,
+        residual_mm=np.concatenate(residuals), flags=np.concatenate(flags).astype(np.uint8))
+
+
+def truncate(motion: Motion, seconds: float) -> Motion:
+    """The first ``seconds`` of ``motion`` (at least one frame); steps clipped to it."""
+    n = max(1, min(motion.n_frames, int(round(seconds * motion.rate_hz))))
+    steps = tuple(MotionStep(st.name, st.start, min(st.stop, n)) for st in motion.steps
+                  if st.start < n)
+    return Motion(motion.t[:n], motion.theta[:n], motion.source, motion.phase, motion.rate_hz,
+                  motion.residual_mm[:n], motion.flags[:n], steps)

@@ -34,7 +34,7 @@ from fiberhand.handmodel import (
     forward,
     jacobians,
 )
-from fiberhand.simulator.motion import RATE_HZ, Motion, MotionStep
+from fiberhand.simulator.motion import RATE_HZ, Motion, MotionStep, min_jerk
 
 FloatArray = NDArray[np.float64]
 _DEG = np.pi / 180.0
@@ -183,12 +183,6 @@ def side_rub_pose(shape: HandShape, fraction: float, base: FloatArray | None = N
     th[_finger_params("index")] = np.array(_RUB_INDEX) * _DEG
     th[_THUMB] = np.array(_PINCH_START["thumb"]) * _DEG
     return _solve_contact(shape, th, _THUMB, "rub", "index", fraction=fraction)
-
-
-def min_jerk(s: FloatArray) -> FloatArray:
-    """Minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 of s in [0, 1] (clipped)."""
-    s = np.clip(s, 0.0, 1.0)
-    return np.asarray(s**3 * (10.0 - 15.0 * s + 6.0 * s * s))
 
 
 @dataclass(frozen=True)

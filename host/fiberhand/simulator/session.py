@@ -1,0 +1,198 @@
+"""One simulated session, frame by frame: true hand -> fibers -> wavelengths, and the mocap lab.
+
+Per frame at time t of a `Motion` (world frame, the subject's true bones):
+
+1. the hand in the world, ``forward(true_shape, theta)``, and in the hub
+   frame, with its palm where this don's hub seat (`SessionState.placement`)
+   puts it; their palms give ``world_from_hub``;
+2. the fibers in the hub frame: `route_fiber` through the loops (moved by
+   this don's loop offsets) into the glove's *true* tunnels;
+3. the interrogator reads them (`Interrogator.read`), unless the frame falls
+   in a gap of the glove stream (error source ``frame_gaps``);
+4. the mocap lab captures the 26 markers (`MocapSystem.capture`);
+5. all of it, with the truth, goes to the recording (`SessionWriter`).
+
+`simulate_session` writes one MCAP file (and optionally the markers as C3D)
+and returns the session's statistics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.glove import DIGITS, Glove
+from fiberhand.handmodel import HandPose, forward
+from fiberhand.recording import ErrorSource as RecordedSource
+from fiberhand.recording import SessionMetadata, SessionWriter, write_c3d
+from fiberhand.simulator.mocap import MocapLab, MocapSystem
+from fiberhand.simulator.motion import Motion
+from fiberhand.simulator.sensor import (
+    ErrorModel,
+    GloveInstance,
+    Interrogator,
+    SessionState,
+    shifted_loops,
+)
+from fiberhand.simulator.subjects import Subject
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+ProgressFn = Callable[[int], None]
+
+#: Length of a glove-stream gap, frames (uniform): a dropped USB transfer or
+#: a radio retry burst, 33-500 ms at 60 Hz.
+GAP_FRAMES = (2, 30)
+
+
+def world_from_hub(pose_world: HandPose, pose_hub: HandPose) -> FloatArray:
+    """4x4 transform hub -> world from the same palm seen in both frames."""
+    r = pose_world.palm_rotation @ pose_hub.palm_rotation.T
+    out = np.eye(4)
+    out[:3, :3] = r
+    out[:3, 3] = pose_world.palm_origin - r @ pose_hub.palm_origin
+    return out
+
+
+def gap_mask(n_frames: int, rate_hz: float, gaps_per_minute: float,
+             rng: np.random.Generator) -> BoolArray:
+    """Frames (n,) the glove stream drops: gaps start as a Poisson process, `GAP_FRAMES` long."""
+    dropped = np.zeros(n_frames, dtype=bool)
+    if gaps_per_minute <= 0.0:
+        return dropped
+    p_start = gaps_per_minute / (60.0 * rate_hz)
+    k = 1  # the first frame is always there: a session starts with data
+    while k < n_frames:
+        if rng.random() < p_start:
+            length = int(rng.integers(GAP_FRAMES[0], GAP_FRAMES[1] + 1))
+            dropped[k : k + length] = True
+            k += length
+        k += 1
+    return dropped
+
+
+def recorded_sources(model: ErrorModel) -> tuple[RecordedSource, ...]:
+    """The error model as the recording's metadata keeps it (name, switch, magnitude)."""
+    return tuple(
+        RecordedSource(name, s.enabled, {"magnitude": s.magnitude})
+        for name, s in model.sources.items())
+
+
+@dataclass(frozen=True)
+class SessionStats:
+    """What one simulated session holds (for the manifest)."""
+
+    path: Path
+    c3d_path: Path | None
+    frames: int
+    duration_s: float
+    glove_frames: int
+    gaps: int
+    lost_peak_fraction: float
+    incomplete_fiber_fraction: float  # fiber end inside its tunnel (registration must fail)
+    frames_with_occlusion: float  # fraction of frames missing >= 1 hand marker
+    marker_occlusion_fraction: float  # fraction of hand-marker samples missing
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": self.path.name,
+            "c3d": None if self.c3d_path is None else self.c3d_path.name,
+            "frames": self.frames, "duration_s": self.duration_s,
+            "glove_frames": self.glove_frames, "gaps": self.gaps,
+            "lost_peak_fraction": self.lost_peak_fraction,
+            "incomplete_fiber_fraction": self.incomplete_fiber_fraction,
+            "frames_with_occlusion": self.frames_with_occlusion,
+            "marker_occlusion_fraction": self.marker_occlusion_fraction,
+        }
+
+
+def simulate_session(
+    path: str | Path,
+    glove: Glove,
+    instance: GloveInstance,
+    subject: Subject,
+    session_index: int,
+    state: SessionState,
+    motion: Motion,
+    model: ErrorModel,
+    seed: int,
+    *,
+    lab: MocapLab | None = None,
+    c3d: bool = True,
+    progress: ProgressFn | None = None,
+) -> SessionStats:
+    """Simulate ``motion`` worn by ``subject`` and write it to ``path`` (MCAP).
+
+    ``seed`` drives the interrogator, the mocap noise and the gaps of this
+    recording. With ``c3d`` the markers are also written next to it as
+    ``<stem>.c3d``. ``progress`` is called with the number of frames done
+    every 30 frames and at the end. Cost: about 18 ms per frame (five fiber
+    routes and forward models dominate).
+    """
+    out = Path(path)
+    shape = subject.true_shape
+    rate = motion.rate_hz
+    rng = np.random.default_rng([seed, 0x6A])
+    dropped = gap_mask(motion.n_frames, rate, model.magnitude("frame_gaps"), rng)
+    interrogator = Interrogator(instance, model, seed)
+    poses = [forward(shape, th) for th in motion.theta[:: max(1, motion.n_frames // 50)]]
+    centre = np.mean([p.palm_origin for p in poses], axis=0)
+    forearm = -np.mean([p.palm_rotation[:, 0] for p in poses], axis=0)
+    mocap = MocapSystem(shape, glove.hub.markers_mm, glove.hub.marker_names, centre, forearm,
+                        seed, model, lab)
+    metadata = SessionMetadata.for_glove(
+        glove, subject_id=f"S{subject.index:02d}", hand_length_mm=subject.hand_length_mm,
+        hand_breadth_mm=subject.hand_breadth_mm, session_index=session_index,
+        phase=motion.phase, seed=seed, rate_hz=rate, marker_names=mocap.marker_names,
+        mocap_rate_hz=rate, error_sources=recorded_sources(model))
+    n_hand = len(mocap.marker_names) - len(glove.hub.marker_names)
+    n_points = glove.fiber.n_points
+    t_ns = np.round(motion.t * 1e9).astype(np.int64)
+    markers_all = np.empty((motion.n_frames, len(mocap.marker_names), 3))
+    lost = total_peaks = incomplete = 0
+    with SessionWriter(out, metadata) as writer:
+        for k in range(motion.n_frames):
+            theta = motion.theta[k]
+            pose_w = forward(shape, theta)
+            pose_h = forward(shape, root_for_placement(state.placement, theta))
+            w_from_h = world_from_hub(pose_w, pose_h)
+            looped = shifted_loops(pose_h, state)
+            fibers = np.empty((len(DIGITS), n_points, 3))
+            start = np.empty(len(DIGITS))
+            for d, digit in enumerate(DIGITS):
+                route = route_fiber(looped, digit, instance.tunnels[digit], instance.fibers[digit])
+                fibers[d], start[d] = route.points_mm, route.tunnel_start_mm
+                incomplete += not route.complete
+            frame = mocap.capture(pose_w, w_from_h, with_object=motion.phase == "manipulation")
+            markers_all[k] = frame.markers_mm
+            glove_args: dict[str, Any] = {}
+            if not dropped[k]:
+                wl, valid = interrogator.read(dict(zip(DIGITS, fibers, strict=True)), motion.t[k])
+                glove_args = {"wavelengths_pm": wl, "valid": valid}
+                lost += int(np.count_nonzero(~valid))
+                total_peaks += valid.size
+            writer.write_frame(
+                int(t_ns[k]), **glove_args, fibers_mm=fibers, tunnel_start_index=start,
+                theta=theta, landmarks_mm=pose_w.landmarks, world_from_hub=w_from_h,
+                markers_mm=frame.markers_mm, occluded=frame.occluded)
+            if progress is not None and ((k + 1) % 30 == 0 or k + 1 == motion.n_frames):
+                progress(k + 1)
+    c3d_path = None
+    if c3d:
+        c3d_path = out.with_suffix(".c3d")
+        write_c3d(c3d_path, t_ns, mocap.marker_names, markers_all, rate_hz=rate)
+    hand_missing = np.isnan(markers_all[:, :n_hand, 0])
+    starts = np.flatnonzero(np.diff(dropped.astype(np.int8)) == 1)
+    return SessionStats(
+        path=out, c3d_path=c3d_path, frames=motion.n_frames, duration_s=motion.duration_s,
+        glove_frames=int(np.count_nonzero(~dropped)), gaps=int(starts.size),
+        lost_peak_fraction=lost / total_peaks if total_peaks else 0.0,
+        incomplete_fiber_fraction=incomplete / (len(DIGITS) * motion.n_frames),
+        frames_with_occlusion=float(np.mean(hand_missing.any(axis=1))),
+        marker_occlusion_fraction=float(np.mean(hand_missing)))
