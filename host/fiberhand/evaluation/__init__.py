@@ -5,7 +5,9 @@ same functions. Kernels: :func:`hub_alignment` (``alignment.py``),
 :func:`fiber_to_marker_mm` / :func:`keypoint_errors` (``metrics.py``), the
 19-marker table :data:`MARKER_SET` and its model points/Jacobians
 (``markers.py``), :func:`fit_hand_to_markers` (``fit.py``). Per-frame
-decisions: :func:`evaluate_frame` (``frame.py``). Reporting:
+decisions: :func:`mocap_reference`, :func:`score_frame` and their composition
+:func:`evaluate_frame` (``frame.py``); over a recording: :func:`session_reference`
+and :func:`score_session` (``session.py``). Reporting:
 :class:`EvaluationTable` (``table.py``). See README.md.
 """
 
@@ -17,7 +19,13 @@ from fiberhand.evaluation.fit import (
     fit_hand_to_markers,
     with_digit_angles,
 )
-from fiberhand.evaluation.frame import FrameEvaluation, evaluate_frame
+from fiberhand.evaluation.frame import (
+    FrameEvaluation,
+    MocapReference,
+    evaluate_frame,
+    mocap_reference,
+    score_frame,
+)
 from fiberhand.evaluation.markers import (
     MARKER_LABELS,
     MARKER_SET,
@@ -37,13 +45,21 @@ from fiberhand.evaluation.metrics import (
     fiber_to_marker_mm,
     keypoint_errors,
 )
+from fiberhand.evaluation.session import (
+    SessionReference,
+    SessionScores,
+    score_session,
+    session_reference,
+)
 from fiberhand.evaluation.table import CONDITIONS, PHASES, EvaluationTable
 
 __all__ = [
     "CONDITIONS", "DIGIT_STARTS", "FREE_PARAMETERS", "MARKER_LABELS", "MARKER_SET",
     "MIN_SPREAD_MM", "PHASES", "TIP_INDEX", "EvaluationTable", "FiberToMarker", "FrameEvaluation",
-    "HubAlignment", "KeypointErrors", "MarkerFit", "MarkerSpec", "ResolvedMarkers", "apply_rigid",
+    "HubAlignment", "KeypointErrors", "MarkerFit", "MarkerSpec", "MocapReference",
+    "ResolvedMarkers", "SessionReference", "SessionScores", "apply_rigid",
     "closest_point_distance_mm", "digit_markers", "evaluate_frame", "fiber_to_marker_mm",
     "fit_hand_to_markers", "hub_alignment", "keypoint_errors", "marker_jacobians",
-    "marker_positions", "markers_array", "resolve_markers", "with_digit_angles",
+    "marker_positions", "markers_array", "mocap_reference", "resolve_markers", "score_frame",
+    "score_session", "session_reference", "with_digit_angles",
 ]

@@ -1,0 +1,126 @@
+"""Evaluation over a recording: the mocap reference of every frame, then the glove's scores.
+
+`session_reference` runs `mocap_reference` on every mocap frame of a
+recording (hub alignment from the hub markers, hand-model fit to the hand
+markers), warm-starting each fit from the previous one; a cold start (the
+first frame, or after a failed fit) begins at the glove's nominal hub seat
+with the extra digit starts of `DIGIT_STARTS`. It depends only on the mocap
+side, so one reference scores every condition (base, aligned, firmware).
+
+`score_session` scores a glove output (per glove frame: registered fibers
+and IK landmarks, hub frame) against it, frame by frame at equal timestamps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fiberhand.evaluation.fit import DIGIT_STARTS, with_digit_angles
+from fiberhand.evaluation.frame import MocapReference, mocap_reference, score_frame
+from fiberhand.evaluation.markers import MARKER_SET, MarkerSet
+from fiberhand.fiberpath import root_for_placement
+from fiberhand.glove import DIGITS, Glove
+from fiberhand.handmodel import N_LANDMARKS, HandShape
+from fiberhand.recording import Session
+
+FloatArray = NDArray[np.float64]
+ProgressFn = Callable[[int], None]
+
+#: Relative cost decrease that ends a frame's marker fit. Warm-started fits
+#: stop within 0.01 mm (median) of fits run to 1e-12, at a quarter of the cost;
+#: fits that stall at joint limits are then reported converged instead of
+#: hitting the iteration bound (measured on simulated manipulation: 94 % vs 70 %).
+SESSION_FIT_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class SessionReference:
+    """``references[k]``: the `MocapReference` at ``t_ns[k]`` (mocap frames only)."""
+
+    t_ns: NDArray[np.int64]
+    references: tuple[MocapReference, ...]
+
+    def fit_ok_fraction(self) -> float:
+        return float(np.mean([r.status == "ok" for r in self.references])) if self.references \
+            else float("nan")
+
+
+def session_reference(session: Session, glove: Glove, shape: HandShape,
+                      marker_set: MarkerSet = MARKER_SET,
+                      progress: ProgressFn | None = None) -> SessionReference:
+    """The mocap reference of every mocap frame of ``session`` (hand markers by label).
+
+    Raises ValueError when the recording lacks a hand or hub marker label.
+    """
+    names = session.marker_names
+    missing = [n for n in (*marker_set, *glove.hub.marker_names) if n not in names]
+    if missing:
+        raise ValueError(f"{session.path.name}: the recording has no marker(s) "
+                         f"{', '.join(missing)}")
+    hand_idx = [names.index(n) for n in marker_set]
+    hub_idx = [names.index(n) for n in glove.hub.marker_names]
+    cold = root_for_placement(glove.hub.placement)
+    frames = np.flatnonzero(session.has_markers)
+    refs: list[MocapReference] = []
+    previous: FloatArray | None = None
+    for j, k in enumerate(frames):
+        markers = session.markers_mm[k]
+        hand = {n: markers[i] for n, i in zip(marker_set, hand_idx, strict=True)}
+        if previous is None:
+            start, extra = cold, [with_digit_angles(cold, a) for a in DIGIT_STARTS.values()]
+        else:
+            start, extra = previous, []
+        ref = mocap_reference(glove.hub.markers_mm, markers[hub_idx], hand, shape, start,
+                              marker_set, extra_starts=extra, fit_tol=SESSION_FIT_TOL)
+        refs.append(ref)
+        previous = ref.fit.theta if ref.fit is not None and ref.fit.ok else None
+        if progress is not None and ((j + 1) % 30 == 0 or j + 1 == frames.size):
+            progress(j + 1)
+    return SessionReference(session.t_ns[frames], tuple(refs))
+
+
+@dataclass(frozen=True)
+class SessionScores:
+    """Per glove frame (G): the metrics, NaN where undefined.
+
+    ``landmark_mm`` (G, 21): each landmark's error where it entered MKPE.
+    """
+
+    t_ns: NDArray[np.int64]
+    fiber_to_marker_mm: FloatArray
+    mkpe_mm: FloatArray
+    fmkpe_mm: FloatArray
+    per_finger_tip_mm: FloatArray
+    landmark_mm: FloatArray
+
+
+def score_session(reference: SessionReference, t_ns: NDArray[np.int64], fibers_mm: FloatArray,
+                  fibers_ok: NDArray[np.bool_], landmarks_mm: FloatArray) -> SessionScores:
+    """Score glove outputs (G frames at ``t_ns``) against ``reference`` at equal timestamps.
+
+    ``fibers_mm`` (G, 5, n, 3) with ``fibers_ok`` (G, 5); ``landmarks_mm``
+    (G, 21, 3), NaN where the IK had no fiber. Frames without a mocap frame
+    at the same time stay NaN.
+    """
+    n_g = t_ns.size
+    f2m, mkpe, fmkpe = (np.full(n_g, np.nan) for _ in range(3))
+    tips = np.full((n_g, len(DIGITS)), np.nan)
+    per_landmark = np.full((n_g, N_LANDMARKS), np.nan)
+    where = np.searchsorted(reference.t_ns, t_ns)
+    for g in range(n_g):
+        j = int(where[g])
+        if j >= reference.t_ns.size or reference.t_ns[j] != t_ns[g]:
+            continue
+        fibers = [fibers_mm[g, d] if fibers_ok[g, d] else None for d in range(len(DIGITS))]
+        landmarks = landmarks_mm[g]
+        fiber, kp = score_frame(reference.references[j], fibers, landmarks)
+        if fiber is not None:
+            f2m[g] = fiber.mean_mm
+        if kp is not None and np.all(np.isfinite(landmarks)):
+            mkpe[g], fmkpe[g], tips[g] = kp.mkpe_mm, kp.fmkpe_mm, kp.per_finger_tip_mm
+            per_landmark[g] = np.where(kp.used, kp.landmark_mm, np.nan)
+    return SessionScores(t_ns, f2m, mkpe, fmkpe, tips, per_landmark)
