@@ -110,6 +110,25 @@ def test_injected_tunnel_bias_is_recovered(scope: str) -> None:
     assert result.rms_after_mm < 0.05 < result.rms_before_mm
 
 
+def test_registration_outliers_do_not_pull_the_tunnels() -> None:
+    bias = biases(np.random.default_rng(11), same=False)
+    frames = session(bias, 12, seed=15)
+    # Three frames where registration slid to a wrong minimum: 25 mm off and turned.
+    turn = Rotation.from_rotvec([0.0, 0.0, np.radians(20.0)]).as_matrix()
+    for k in (2, 5, 9):
+        slid = {}
+        for d in DIGITS:
+            f = frames[k].fibers[d]
+            assert f is not None
+            slid[d] = (f - f[0]) @ turn.T + f[0] + np.array([25.0, -10.0, 5.0])
+        frames[k] = AlignmentFrame(slid, frames[k].markers)
+    result = estimate_tunnel_alignment(frames, DIGITS)
+    for d in DIGITS:
+        angle, moved = transform_error(d, result.transforms[d], bias[d])
+        assert angle < 0.1 and moved < 0.1, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
+    assert result.n_rejected >= 3 * 14 * 0.8  # nearly all of the slid frames' markers
+
+
 def test_bias_through_registration_is_recovered_to_its_slide_error() -> None:
     """End to end at x3: the estimate carries registration's own slide error.
 

@@ -46,10 +46,11 @@ class AlignmentFrame:
 @dataclass(frozen=True)
 class TunnelAlignment:
     transforms: Mapping[str, Transform]  # digit -> (R, t): p_corrected = R p + t
-    rms_before_mm: float
+    rms_before_mm: float  # over the markers kept by the robust fit
     rms_after_mm: float
-    n_pairs: int
+    n_pairs: int  # markers kept
     iterations: int
+    n_rejected: int = 0  # markers the robust fit gave zero weight (registration outliers)
 
 
 Pair = tuple[FloatArray, FloatArray]  # (fiber polyline, one visible marker)
@@ -68,43 +69,65 @@ def _pairs(frames: Sequence[AlignmentFrame], digits: Sequence[str]) -> list[Pair
     return out
 
 
-def _rms(pairs: list[Pair], r: FloatArray, t: FloatArray) -> float:
-    d2 = [np.sum((m - nearest_on_polyline(f @ r.T + t, m)[0]) ** 2) for f, m in pairs]
-    return float(np.sqrt(np.mean(d2)))
 
 
 def _hat(v: FloatArray) -> FloatArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _fit(pairs: list[Pair], iterations: int) -> tuple[Transform, int]:
-    """Gauss-Newton on marker-to-curve distances, A updated on the left (A <- exp(w) A + dt).
+#: Tukey biweight cut-off in robust standard deviations (95 % efficiency).
+TUKEY_C = 4.685
+#: Floor of the robust scale (mm): below it the markers' own noise dominates.
+MIN_SCALE_MM = 0.5
+
+
+def _distances(pairs: list[Pair], r: FloatArray, t: FloatArray) -> FloatArray:
+    return np.array([np.linalg.norm(m - nearest_on_polyline(f @ r.T + t, m)[0])
+                     for f, m in pairs])
+
+
+def _rms(pairs: list[Pair], r: FloatArray, t: FloatArray) -> float:
+    return float(np.sqrt(np.mean(_distances(pairs, r, t) ** 2)))
+
+
+def _fit(pairs: list[Pair], iterations: int) -> tuple[Transform, int, FloatArray]:
+    """Robust Gauss-Newton on marker-to-curve distances, A updated on the left (A <- exp(w) A + dt).
 
     Each residual is the marker's offset from its nearest point on the
     aligned fiber, with the component along the fiber projected out (a
     marker may sit anywhere along its loop), so sliding along the curve costs
     nothing and the solve converges quadratically instead of ICP's crawl.
+    Residuals are Tukey-weighted with the robust scale (1.4826 x median
+    distance, at least ``MIN_SCALE_MM``) re-estimated every iteration, so
+    frames where registration slid to a wrong minimum (tens of mm off) lose
+    their weight as the others align and do not pull the tunnels. Returns the
+    transform, the iterations and the final weights.
     """
     r, t = np.eye(3), np.zeros(3)
+    weights = np.ones(len(pairs))
     done = 0
     while done < iterations:
         done += 1
+        scale = max(1.4826 * float(np.median(_distances(pairs, r, t))), MIN_SCALE_MM)
+        cut = TUKEY_C * scale
         h, g = np.zeros((6, 6)), np.zeros(6)
-        for f, m in pairs:
+        for k, (f, m) in enumerate(pairs):
             q, tangent = nearest_on_polyline(f @ r.T + t, m)
             j = np.hstack([-_hat(q), np.eye(3)])
             res = q - m
             if tangent is not None:
                 proj = np.eye(3) - np.outer(tangent, tangent)
                 j, res = proj @ j, proj @ res
-            h += j.T @ j
-            g += j.T @ res
+            u = float(np.linalg.norm(res)) / cut
+            weights[k] = (1.0 - u * u) ** 2 if u < 1.0 else 0.0
+            h += weights[k] * (j.T @ j)
+            g += weights[k] * (j.T @ res)
         step = -np.linalg.solve(h + 1e-9 * np.eye(6), g)
         dr = Rotation.from_rotvec(step[:3]).as_matrix()
         r, t = dr @ r, dr @ t + step[3:]
         if np.max(np.abs(step)) < 1e-10:
             break
-    return (r, t), done
+    return (r, t), done, weights
 
 
 def estimate_tunnel_alignment(
@@ -115,24 +138,31 @@ def estimate_tunnel_alignment(
 ) -> TunnelAlignment:
     """Estimate the tunnel alignment from marker frames.
 
-    Raises ValueError when a group has fewer than 6 visible loop markers.
+    Robust: markers far from their fiber in the uncorrected state (beyond
+    ``TUKEY_C`` robust standard deviations; e.g. a frame where registration
+    slid to a wrong minimum) get zero weight and are counted in ``n_rejected``.
+    Raises ValueError when a group has fewer than 6 visible (or kept) loop markers.
     """
     groups = [[d] for d in digits] if scope == "digit" else [list(digits)]
     transforms: dict[str, Transform] = {}
-    all_pairs, before, after, used = [], 0.0, 0.0, 0
+    before, after, used, rejected = 0.0, 0.0, 0, 0
     total_iterations = 0
     for group in groups:
         pairs = _pairs(frames, group)
         if len(pairs) < 6:
             raise ValueError(f"tunnel alignment of {'/'.join(group)} needs at least 6 visible "
                              f"loop markers, found {len(pairs)}")
-        (r, t), n = _fit(pairs, iterations)
+        (r, t), n, weights = _fit(pairs, iterations)
         total_iterations = max(total_iterations, n)
         for d in group:
             transforms[d] = (r, t)
-        before += _rms(pairs, np.eye(3), np.zeros(3)) ** 2 * len(pairs)
-        after += _rms(pairs, r, t) ** 2 * len(pairs)
-        used += len(pairs)
-        all_pairs += pairs
+        kept = [p for p, w in zip(pairs, weights, strict=True) if w > 0.0]
+        if len(kept) < 6:
+            raise ValueError(f"tunnel alignment of {'/'.join(group)}: only {len(kept)} markers "
+                             "are consistent with one rigid correction")
+        before += _rms(kept, np.eye(3), np.zeros(3)) ** 2 * len(kept)
+        after += _rms(kept, r, t) ** 2 * len(kept)
+        used += len(kept)
+        rejected += len(pairs) - len(kept)
     return TunnelAlignment(transforms, float(np.sqrt(before / used)), float(np.sqrt(after / used)),
-                           used, total_iterations)
+                           used, total_iterations, rejected)
