@@ -2,7 +2,10 @@
 
     fiberhand glove  [--file PATH] [--handedness right|left] [--json]
     fiberhand tables --out DIR [--multiplier 3] [--file PATH] [--handedness ...]
-    fiberhand demo   [--out DIR] [--frames N] [--seed S] [--noise-pm X] [--quiet]
+    fiberhand simulate [--out DIR] [--motion FILE.npz ...] [--subjects N] [--sessions N]
+                       [--seed S] [--clean] [--disable SOURCE ...] [--set SOURCE=VALUE ...]
+                       [--max-seconds S] [--workers N] [--quiet]
+    fiberhand demo     (the same options; --out default build/demo)
 
 User errors (a bad glove file, bad values, an unwritable directory) print
 one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
@@ -167,44 +170,91 @@ def _cmd_tables(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---------------------------------------------------------------- demo
+# ---------------------------------------------------------------- simulate / demo
 
 
-class _Progress:
-    """Progress on stderr: a rewritten line on a terminal, a few lines otherwise."""
+def _error_model(args: argparse.Namespace) -> Any:
+    from fiberhand.simulator.sensor import ErrorModel
 
-    def __init__(self, stream: TextIO, enabled: bool) -> None:
-        self.stream = stream
-        self.enabled = enabled
-        self.tty = stream.isatty()
-        self.last_decile = -1
+    model = ErrorModel.clean() if args.clean else ErrorModel()
+    try:
+        for name in args.disable:
+            model = model.with_source(name, enabled=False)
+        for item in args.set:
+            name, sep, value = item.partition("=")
+            if not sep:
+                raise UserError(f"--set expects NAME=VALUE, got {item!r}")
+            try:
+                magnitude = float(value)
+            except ValueError:
+                raise UserError(f"--set {name}: {value!r} is not a number") from None
+            model = model.with_source(name, enabled=True, magnitude=magnitude)
+    except KeyError as exc:
+        raise UserError(str(exc.args[0])) from None
+    return model
 
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled or total < 30:
-            return
-        if self.tty:
-            bar = "#" * (30 * done // total)
-            self.stream.write(f"\r  [{bar:<30}] {done}/{total} frames")
-            if done == total:
-                self.stream.write("\n")
-        else:
-            decile = 10 * done // total
-            if decile != self.last_decile and decile % 2 == 0:
-                self.last_decile = decile
-                self.stream.write(f"  {done}/{total} frames\n")
-        self.stream.flush()
+
+def _dataset_config(args: argparse.Namespace) -> Any:
+    from fiberhand.simulator.dataset import DatasetConfig, default_motion_files
+
+    files = tuple(args.motion) if args.motion else tuple(default_motion_files())
+    for f in files:
+        if not f.is_file():
+            raise UserError(f"motion file {f} does not exist")
+    return DatasetConfig(files, args.subjects, args.sessions, args.seed, _error_model(args),
+                         args.max_seconds)
+
+
+def _progress(args: argparse.Namespace, label: str) -> Any:
+    from fiberhand.parallel import ProgressPrinter
+
+    return None if args.quiet else ProgressPrinter(label)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from fiberhand.simulator.dataset import MANIFEST, simulate_dataset
+
+    config = _dataset_config(args)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        manifest = simulate_dataset(args.out, config, workers=args.workers,
+                                    progress=_progress(args, "simulate"))
+    except OSError as exc:
+        raise UserError(f"cannot write the dataset to {args.out}: {exc.strerror or exc}") from exc
+    print(f"{'recording':<34} {'frames':>6} {'glove':>6} {'gaps':>4} {'lost peaks':>10} "
+          f"{'occluded frames':>15}")
+    for r in manifest["recordings"]:
+        print(f"{Path(r['path']).stem:<34} {r['frames']:>6} {r['glove_frames']:>6} "
+              f"{r['gaps']:>4} {100 * r['lost_peak_fraction']:>9.1f}% "
+              f"{100 * r['frames_with_occlusion']:>14.1f}%")
+    print(f"wrote {len(manifest['recordings'])} recordings (MCAP + C3D) and "
+          f"{args.out / MANIFEST} in {manifest['wall_time_s']:.0f} s")
+    return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from fiberhand.demo import format_table, run_demo
+    from fiberhand.demo import DemoConfig, run_demo
 
+    config = DemoConfig(dataset=_dataset_config(args), workers=args.workers)
     try:
-        result = run_demo(args.out, n_frames=args.frames, seed=args.seed, noise_pm=args.noise_pm,
-                          progress=_Progress(sys.stderr, not args.quiet))
+        args.out.mkdir(parents=True, exist_ok=True)
+        result = run_demo(args.out, config,
+                          stage_progress=lambda label: _progress(args, label))
     except OSError as exc:
-        raise UserError(
-            f"cannot write the demo summary to {args.out}: {exc.strerror or exc}") from exc
-    print(format_table(result))
+        raise UserError(f"cannot write the demo to {args.out}: {exc.strerror or exc}") from exc
+    s = result.summary
+    ds = s["dataset"]
+    a = s["alignment"]
+    print(f"fiberhand demo: {len(ds['subjects'])} subjects x {ds['n_sessions']} sessions x 2 "
+          f"phases, {ds['duration_s']:.0f} s of motion ({ds['frames']} frames at 60 Hz, "
+          f"{ds['glove_frames']} glove frames), seed {ds['seed']}")
+    print(f"tunnel alignment ({a['scope']}) from {a['from']}: marker RMS "
+          f"{a['rms_before_mm']:.2f} -> {a['rms_after_mm']:.2f} mm over {a['n_pairs']} markers")
+    print()
+    print(result.tables)
+    print()
+    print(f"outputs in {result.out_dir}: " + ", ".join(f.name for f in result.files)
+          + f", sessions/ ({s['timing_s']['total']:.0f} s)")
     return 0
 
 
@@ -223,7 +273,8 @@ def _positive_int(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="fiberhand", description="fiberhand host tools: glove description, tables, demo.")
+        prog="fiberhand",
+        description="fiberhand host tools: glove description, tables, simulator, demo.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def glove_options(p: argparse.ArgumentParser) -> None:
@@ -244,16 +295,34 @@ def build_parser() -> argparse.ArgumentParser:
     glove_options(t)
     t.set_defaults(func=_cmd_tables)
 
-    d = sub.add_parser("demo",
-                       help="synthetic motion through shape reconstruction and registration")
-    d.add_argument("--out", type=Path, default=Path("build/demo"),
-                   help="directory for summary.json (default build/demo)")
-    d.add_argument("--frames", type=_positive_int, default=120,
-                   help="frames at 60 Hz (default 120)")
-    d.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    d.add_argument("--noise-pm", type=float, default=2.0,
-                   help="interrogator noise, pm RMS (default 2)")
-    d.add_argument("--quiet", action="store_true", help="no progress indicator")
+    def dataset_options(p: argparse.ArgumentParser, out: str) -> None:
+        p.add_argument("--out", type=Path, default=Path(out), help=f"output directory ({out})")
+        p.add_argument("--motion", type=Path, nargs="+", default=None, metavar="FILE.npz",
+                       help="Leap-layout motion files for the manipulation phase "
+                            "(default: five recordings from data/motion/leap)")
+        p.add_argument("--subjects", type=_positive_int, default=2, help="subjects (2)")
+        p.add_argument("--sessions", type=_positive_int, default=2,
+                       help="sessions per subject, a doff and don between them (2)")
+        p.add_argument("--seed", type=int, default=0, help="dataset seed (0)")
+        p.add_argument("--clean", action="store_true",
+                       help="switch every error source off (then --set turns some on)")
+        p.add_argument("--disable", nargs="+", default=[], metavar="SOURCE",
+                       help="switch these error sources off")
+        p.add_argument("--set", nargs="+", default=[], metavar="SOURCE=VALUE",
+                       help="switch a source on with this magnitude")
+        p.add_argument("--max-seconds", type=float, default=None, metavar="S",
+                       help="cut every recording to S seconds (quick runs)")
+        p.add_argument("--workers", type=_positive_int, default=None,
+                       help="worker processes (default: the CPU count)")
+        p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    m = sub.add_parser("simulate", help="simulate glove and mocap recordings (MCAP + C3D)")
+    dataset_options(m, "build/sessions")
+    m.set_defaults(func=_cmd_simulate)
+
+    d = sub.add_parser("demo", help="simulate a dataset, run the float reference, align the "
+                                    "tunnels, print Tables I and II")
+    dataset_options(d, "build/demo")
     d.set_defaults(func=_cmd_demo)
     return parser
 

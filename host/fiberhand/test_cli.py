@@ -121,21 +121,27 @@ def test_bad_files_and_dirs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 
 def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
-    for argv in (["glove", "--handedness", "both"], ["demo", "--frames", "0"], []):
+    for argv in (["glove", "--handedness", "both"], ["demo", "--subjects", "0"], []):
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
     capsys.readouterr()
 
 
-def test_demo_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--out", str(tmp_path), "--frames", "4", "--seed", "3", "--quiet"]) == 0
+def test_simulate_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    wave = Path(__file__).resolve().parents[2] / "data/motion/leap/wave_hand11_right.npz"
+    argv = ["simulate", "--out", str(tmp_path), "--motion", str(wave), "--subjects", "1",
+            "--sessions", "1", "--max-seconds", "0.1", "--seed", "3", "--clean",
+            "--set", "wavelength_noise_pm=4", "--workers", "1", "--quiet"]
+    assert main(argv) == 0
     out = capsys.readouterr().out
-    for digit in DIGITS:
-        assert re.search(rf"^{digit}\s+\d+%", out, re.M)
-    doc = json.loads((tmp_path / "summary.json").read_text())
-    assert doc["dataset"]["frames"] == 4 and doc["dataset"]["seed"] == 3
-    assert set(doc["digits"]) == set(DIGITS)
+    assert re.search(r"^S00_session0_range_of_motion\s+6\s+6\s+0", out, re.M)
+    doc = json.loads((tmp_path / "manifest.json").read_text())
+    assert doc["seed"] == 3 and len(doc["recordings"]) == 2
+    sources = doc["error_sources"]
+    assert sources["wavelength_noise_pm"] == {**sources["wavelength_noise_pm"], "enabled": True,
+                                              "magnitude": 4.0}
+    assert not any(v["enabled"] for k, v in sources.items() if k != "wavelength_noise_pm")
 
 
 def test_readme_example_runs(capsys: pytest.CaptureFixture[str]) -> None:

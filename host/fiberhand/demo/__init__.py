@@ -1,24 +1,8 @@
-"""The demos behind ``fiberhand demo``: synthetic motion through the reference pipeline.
+"""`fiberhand demo`: a simulated dataset through the float reference, with tunnel alignment.
 
-Part 1 (``pipeline.py``): routed fibers -> forward model + noise -> shape
-reconstruction -> registration, compared with the routed truth.
+See ``pipeline.py`` (the stages) and ``plots.py`` (the figures).
 """
 
-from fiberhand.demo.pipeline import (
-    DEFAULT_FRAMES,
-    DEFAULT_NOISE_PM,
-    DEFAULT_SEED,
-    FLEXED_DEG,
-    RATE_HZ,
-    DemoResult,
-    flexed_pose,
-    format_table,
-    initial_n1,
-    motion,
-    run_demo,
-)
+from fiberhand.demo.pipeline import DemoConfig, DemoResult, run_demo
 
-__all__ = [
-    "DEFAULT_FRAMES", "DEFAULT_NOISE_PM", "DEFAULT_SEED", "FLEXED_DEG", "RATE_HZ", "DemoResult",
-    "flexed_pose", "format_table", "initial_n1", "motion", "run_demo",
-]
+__all__ = ["DemoConfig", "DemoResult", "run_demo"]

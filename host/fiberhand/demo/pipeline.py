@@ -1,337 +1,351 @@
-"""The part-1 demo: routed fibers -> wavelengths -> shape -> registration, against the truth.
+"""`fiberhand demo`: simulate a dataset, run the float reference on it, align the tunnels, report.
 
-For the glove's reference hand (``scale_hand`` at the hub placement's
-reference length and breadth) a short synthetic motion is generated: every
-digit flexes smoothly between :func:`neutral_pose` and :data:`FLEXED_DEG`
-(MCP/PIP/DIP 45-60 deg) with a raised-cosine weight
-``w = (1 - cos(2 pi t / period + phase_d)) / 2``, ``phase_d = 2 pi d / 5``
-(d = digit index, thumb 0). The palm is put in the hub frame with
-:func:`root_for_placement`, so the hand's pose *is* in hub coordinates.
+1. Simulate (`simulate_dataset`): subjects x sessions x both phases, MCAP +
+   C3D + manifest in ``<out>/sessions``.
+2. Base pass, one task per session (a don): for its range-of-motion and
+   manipulation recordings, `register_session` on the glove's nominal
+   tunnel tables, `calibrate_placement` on the range-of-motion recording
+   (applied to both), `solve_session`, and the mocap reference
+   (`session_reference`) of both; scored with `score_session`.
+3. Factory tunnel alignment (`estimate_tunnel_alignment`) from one
+   session's range-of-motion recording (``alignment_session``): its
+   registered fibers against the loop markers in the hub frame.
+4. Aligned pass: the same as 2 on the aligned tables, against the same
+   mocap references.
+5. Tables I and II (base and aligned), ``summary.json`` and the plots.
 
-Per frame and digit:
-
-1. ``route_fiber`` gives the true fiber (251 points, index 0 proximal);
-2. ``wavelengths_from_curve`` with ``initial_n1`` = the hub z axis made
-   perpendicular to the first tangent (Gram-Schmidt; the hub x axis if z is
-   within 1e-6 of the tangent). The roll is a fixed, arbitrary choice: the
-   reconstructed shape is in the fiber's own frame and registration finds
-   the rigid transform, so the result does not depend on it;
-3. Gaussian interrogator noise, ``noise_pm`` RMS (default 2 pm) per core and
-   grating, from ``numpy.random.default_rng(seed)``. Peaks beyond the
-   interrogator window are counted (``peaks_outside_window``) but kept: the
-   demo measures the algorithms, not the interrogator's range;
-4. ``reconstruct_shape``, then one :class:`FiberRegistrar` per digit on the
-   ``build_tunnel_tables(glove, multiplier)`` tables, timestamps k / rate.
-
-Figures per digit: registered start index vs ``multiplier *
-route.tunnel_start_mm`` (exact rate = within 1 upsampled sample), the
-point-wise distance of the registered fiber to the true fiber in the hub
-frame (mean / max over points and frames), the same for the last (distal)
-point, and the wall time of reconstruction and registration. Two
-diagnostics separate the stages: ``oracle_registration`` registers the
-*true* route (no shape error: registration alone), ``shape_only`` aligns
-the reconstruction to the whole true fiber by one Kabsch fit (the best any
-rigid registration could do: shape error alone).
+Only the recordings cross between stages: the glove side reads wavelength
+frames, the evaluation reads mocap frames; the simulator's truth is used
+for one diagnostic (``truth_tunnel_bias``: the injected tunnel bias against
+the estimated alignment), never by the pipeline.
 """
 
 from __future__ import annotations
 
-import math
+import json
+import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
-from fiberhand.fiberpath import root_for_placement, route_fiber
-from fiberhand.glove import DIGITS, Glove, load_glove
-from fiberhand.handmodel import PARAMETER_INDEX, forward, neutral_pose, scale_hand
-from fiberhand.registration import FiberRegistrar, build_tunnel_tables, kabsch, register_fiber
-from fiberhand.shape import reconstruct_shape, wavelengths_from_curve
+from fiberhand.alignment import AlignmentFrame, TunnelAlignment, estimate_tunnel_alignment
+from fiberhand.evaluation import (
+    EvaluationTable,
+    SessionReference,
+    SessionScores,
+    score_session,
+    session_reference,
+)
+from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
+from fiberhand.handmodel import scale_hand
+from fiberhand.parallel import ProgressFn, advance, run_tasks
+from fiberhand.recording import read_session
+from fiberhand.reference import calibrate_placement, register_session, solve_session
+from fiberhand.registration import TunnelTable, build_tunnel_tables
+from fiberhand.simulator.dataset import DatasetConfig, simulate_dataset
+from fiberhand.simulator.motion import PHASES
+from fiberhand.simulator.sensor import ErrorModel, glove_instance, session_state
 
 FloatArray = NDArray[np.float64]
+StageProgress = Callable[[str], ProgressFn | None]
 
-RATE_HZ = 60.0
-DEFAULT_FRAMES = 120
-DEFAULT_SEED = 0
-DEFAULT_NOISE_PM = 2.0
-DEFAULT_PERIOD_S = 2.0
-DEFAULT_MULTIPLIER = 3
-
-#: Flexed end of each digit's motion, degrees, in the digit's parameter order
-#: (thumb: CMC flex, CMC abd, MCP, IP; fingers: MCP flex, MCP abd, PIP, DIP).
-#: ``None`` keeps the neutral value (thumb CMC and finger abduction).
-FLEXED_DEG: Mapping[str, tuple[float | None, float | None, float, float]] = {
-    "thumb": (None, None, 45.0, 55.0),
-    "index": (55.0, None, 60.0, 45.0),
-    "middle": (55.0, None, 60.0, 45.0),
-    "ring": (55.0, None, 60.0, 45.0),
-    "pinky": (55.0, None, 60.0, 45.0),
-}
-
-ProgressFn = Callable[[int, int], None]
+#: Every k-th range-of-motion frame enters the tunnel alignment (consecutive
+#: frames at 60 Hz add little; 1 in 4 keeps ~400 frames per session).
+ALIGNMENT_STRIDE = 4
+#: Progress units per mocap frame of the marker fit, which costs about three
+#: times a frame's registration or IK.
+REFERENCE_WEIGHT = 3
 
 
-def _digit_slice(digit: str) -> slice:
-    name = "thumb_cmc_flex" if digit == "thumb" else f"{digit}_mcp_flex"
-    start = PARAMETER_INDEX[name]
-    return slice(start, start + 4)
+@dataclass(frozen=True)
+class DemoConfig:
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    multiplier: int = 3
+    alignment_session: tuple[int, int] = (0, 0)  # (subject, session) whose RoM is used
+    alignment_scope: Literal["digit", "glove"] = "digit"
+    workers: int | None = None
 
 
-def flexed_pose() -> FloatArray:
-    """neutral_pose() with every digit at :data:`FLEXED_DEG` (28,)."""
-    theta = neutral_pose()
-    for digit, values in FLEXED_DEG.items():
-        sl = _digit_slice(digit)
-        for k, v in enumerate(values):
-            if v is not None:
-                theta[sl.start + k] = math.radians(v)
-    return theta
+@dataclass(frozen=True)
+class _Recorded:
+    """One recording's outcome in one condition (what a pass returns per recording)."""
+
+    stem: str
+    subject: int
+    session: int
+    phase: str
+    scores: SessionScores
+    registered_fraction: list[float]  # per digit, of glove frames
+    shape_failed_fraction: list[float]
+    ik_iterations_mean: float
+    ik_converged_fraction: float
+    register_ms_per_frame: float
+    ik_ms_per_frame: float
+    glove_frames: int
 
 
-def motion(
-    n_frames: int, rate_hz: float = RATE_HZ, period_s: float = DEFAULT_PERIOD_S
-) -> FloatArray:
-    """Joint angles (n_frames, 28) of the demo motion (root and wrist at zero)."""
-    rest, flexed = neutral_pose(), flexed_pose()
-    t = np.arange(n_frames) / rate_hz
-    thetas = np.repeat(rest[None, :], n_frames, axis=0)
-    for d, digit in enumerate(DIGITS):
-        w = 0.5 - 0.5 * np.cos(2.0 * np.pi * t / period_s + 2.0 * np.pi * d / len(DIGITS))
-        sl = _digit_slice(digit)
-        thetas[:, sl] = (1.0 - w)[:, None] * rest[sl] + w[:, None] * flexed[sl]
-    return thetas
+@dataclass(frozen=True)
+class _SessionPass:
+    recordings: list[_Recorded]
+    references: dict[str, SessionReference]
+    placement: HubPlacement  # self-calibrated on the range-of-motion recording
+    alignment_frames: list[AlignmentFrame]
 
 
-def initial_n1(points: FloatArray) -> FloatArray:
-    """The demo's fixed roll: hub z made perpendicular to the first tangent (unit)."""
-    tangent = points[1] - points[0]
-    tangent = tangent / np.linalg.norm(tangent)
-    for axis in (np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])):
-        n1 = axis - (axis @ tangent) * tangent
-        norm = float(np.linalg.norm(n1))
-        if norm > 1e-6:
-            return np.asarray(n1 / norm)
-    raise ValueError("first tangent is degenerate")  # pragma: no cover - unreachable
+def _ticker(weight: int = 1) -> Callable[[int], None]:
+    """A stage's ``progress(frames_done)`` turned into `advance` calls (``weight`` units each)."""
+    done = [0]
+
+    def tick(k: int) -> None:
+        advance(weight * (k - done[0]))
+        done[0] = k
+
+    return tick
 
 
-@dataclass
-class _DigitAccumulator:
-    index_error: list[float] = field(default_factory=list)  # upsampled samples, signed
-    fiber_error: list[FloatArray] = field(default_factory=list)  # (n_points,) per frame
-    oracle_index_error: list[float] = field(default_factory=list)
-    oracle_fiber_error: list[float] = field(default_factory=list)  # max per frame
-    shape_only_error: list[FloatArray] = field(default_factory=list)
-    tunnel_start_mm: list[float] = field(default_factory=list)
-    failures: int = 0
-    peaks_outside_window: int = 0
-    reconstruct_s: float = 0.0
-    register_s: float = 0.0
+def _paths(folder: Path, subject: int, session: int) -> dict[str, Path]:
+    return {p: folder / f"S{subject:02d}_session{session}_{p}.mcap" for p in PHASES}
+
+
+def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
+                  tables: Mapping[str, TunnelTable],
+                  references: Mapping[str, SessionReference] | None,
+                  want_alignment: bool) -> _SessionPass:
+    """Task: both recordings of one don in one condition (module docstring, step 2/4)."""
+    recs = {p: read_session(path) for p, path in _paths(folder, subject, session).items()}
+    meta = recs["range_of_motion"].metadata
+    shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
+    registered = {p: register_session(data, glove.fiber, tables, progress=_ticker())
+                  for p, data in recs.items()}
+    placement = calibrate_placement(registered["range_of_motion"], shape, glove.hub.placement)
+    out: list[_Recorded] = []
+    refs: dict[str, SessionReference] = {}
+    frames: list[AlignmentFrame] = []
+    for phase, session_data in recs.items():
+        reg = registered[phase]
+        posed = solve_session(reg, shape, placement, progress=_ticker())
+        stem = f"S{subject:02d}_session{session}_{phase}"
+        if references is not None:
+            ref = references[stem]
+        else:
+            ref = session_reference(session_data, glove, shape,
+                                    progress=_ticker(REFERENCE_WEIGHT))
+        refs[stem] = ref
+        scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
+        n_g = max(reg.t_ns.size, 1)
+        out.append(_Recorded(
+            stem, subject, session, phase, scores,
+            [float(x) for x in reg.ok.mean(axis=0)],
+            [float(x) for x in reg.shape_failed.mean(axis=0)],
+            float(posed.iterations[np.isfinite(posed.theta[:, 0])].mean()),
+            float(posed.converged.mean()), 1e3 * reg.seconds / n_g, 1e3 * posed.seconds / n_g,
+            int(reg.t_ns.size)))
+        if want_alignment and phase == "range_of_motion":
+            frames = _alignment_frames(reg, ref)
+    return _SessionPass(out, refs, placement, frames)
+
+
+def _alignment_frames(reg: Any, ref: SessionReference) -> list[AlignmentFrame]:
+    where = {int(t): j for j, t in enumerate(ref.t_ns)}
+    frames = []
+    for g in range(0, reg.t_ns.size, ALIGNMENT_STRIDE):
+        j = where.get(int(reg.t_ns[g]))
+        if j is None or ref.references[j].status == "no_alignment":
+            continue
+        r = ref.references[j]
+        frames.append(AlignmentFrame(
+            fibers=reg.frame(g), markers=dict(zip(DIGITS, r.on_fiber, strict=True))))
+    return frames
+
+
+def _pass(folder: Path, config: DemoConfig, glove: Glove, tables: Mapping[str, TunnelTable],
+          references: Mapping[str, SessionReference] | None, total: int,
+          progress: ProgressFn | None) -> list[_SessionPass]:
+    ds = config.dataset
+    tasks = [(folder, s, k, glove, tables, references, (s, k) == config.alignment_session)
+             for s in range(ds.n_subjects) for k in range(ds.n_sessions)]
+    return run_tasks(_session_pass, tasks, total=total, workers=config.workers,
+                     progress=progress)
+
+
+def _placement_difference(a: HubPlacement, b: HubPlacement) -> dict[str, float]:
+    return {"rotation_deg": float(np.degrees(Rotation.from_matrix(
+                a.rotation @ b.rotation.T).magnitude())),
+            "translation_mm": float(np.linalg.norm(a.translation_mm - b.translation_mm))}
+
+
+def _self_calibration_summary(glove: Glove, model: ErrorModel, manifest: Mapping[str, Any],
+                              base: Sequence[_SessionPass]) -> dict[str, Any]:
+    """Per don: the self-calibrated hub seat against the nominal one and the simulated truth."""
+    seeds = {(r["subject"], r["session"]): r["session_seed"] for r in manifest["recordings"]}
+    out = {}
+    for sp in base:
+        first = sp.recordings[0]
+        key = f"S{first.subject:02d}"
+        truth = session_state(glove, int(seeds[(key, first.session)]), model).placement
+        out[f"{key}_session{first.session}"] = {
+            "vs_nominal": _placement_difference(sp.placement, glove.hub.placement),
+            "vs_truth": _placement_difference(sp.placement, truth),
+            "truth_vs_nominal": _placement_difference(truth, glove.hub.placement),
+        }
+    return out
+
+
+def _alignment_summary(alignment: TunnelAlignment, truth: Mapping[str, Any]) -> dict[str, Any]:
+    per_digit = {}
+    for d, (r, t) in alignment.transforms.items():
+        true_r, true_t = truth[d]
+        # The alignment maps CAD tunnels onto the true ones: compare with the bias.
+        err_r = Rotation.from_matrix(r @ true_r.T).magnitude()
+        per_digit[d] = {
+            "rotation_deg": float(np.degrees(Rotation.from_matrix(r).magnitude())),
+            "translation_mm": float(np.linalg.norm(t)),
+            "vs_injected_bias_deg": float(np.degrees(err_r)),
+            "vs_injected_bias_mm": float(np.linalg.norm(t - true_t)),
+        }
+    return {"rms_before_mm": alignment.rms_before_mm, "rms_after_mm": alignment.rms_after_mm,
+            "n_pairs": alignment.n_pairs, "n_rejected": alignment.n_rejected,
+            "iterations": alignment.iterations,
+            "per_digit": per_digit}
+
+
+def _table(passes: Mapping[str, list[_SessionPass]]) -> EvaluationTable:
+    table = EvaluationTable()
+    for condition, results in passes.items():
+        for sp in results:
+            for rec in sp.recordings:
+                s = rec.scores
+                for g in range(s.t_ns.size):
+                    table.add(condition, rec.phase, s.fiber_to_marker_mm[g], s.mkpe_mm[g],
+                              s.fmkpe_mm[g], s.per_finger_tip_mm[g])
+    return table
+
+
+def _recording_summary(rec: _Recorded) -> dict[str, Any]:
+    s = rec.scores
+
+    def mean(a: FloatArray) -> float | None:
+        return float(np.nanmean(a)) if np.isfinite(a).any() else None
+
+    return {
+        "glove_frames": rec.glove_frames,
+        "scored_frames": int(np.isfinite(s.fmkpe_mm).sum()),
+        "fiber_to_marker_mm": mean(s.fiber_to_marker_mm), "mkpe_mm": mean(s.mkpe_mm),
+        "fmkpe_mm": mean(s.fmkpe_mm),
+        "registered_fraction": dict(zip(DIGITS, rec.registered_fraction, strict=True)),
+        "shape_failed_fraction": dict(zip(DIGITS, rec.shape_failed_fraction, strict=True)),
+        "ik_iterations_mean": rec.ik_iterations_mean,
+        "ik_converged_fraction": rec.ik_converged_fraction,
+        "register_ms_per_frame": rec.register_ms_per_frame,
+        "ik_ms_per_frame": rec.ik_ms_per_frame,
+    }
 
 
 @dataclass(frozen=True)
 class DemoResult:
-    """What :func:`run_demo` measured: ``summary`` is the JSON document it writes."""
-
     summary: dict[str, Any]
-    summary_path: Path | None
-
-    @property
-    def digits(self) -> dict[str, dict[str, Any]]:
-        result: dict[str, dict[str, Any]] = self.summary["digits"]
-        return result
+    tables: str
+    out_dir: Path
+    files: list[Path]
 
 
-def _stats(values: FloatArray) -> dict[str, float]:
-    if values.size == 0:
-        return {"mean": math.nan, "max": math.nan}
-    return {"mean": float(np.mean(values)), "max": float(np.max(values))}
+def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, *,
+             glove: Glove | None = None, stage_progress: StageProgress | None = None,
+             ) -> DemoResult:
+    """Run the demo (module docstring) into ``out_dir``; returns the summary and tables.
 
-
-def run_demo(
-    out_dir: str | Path | None = None,
-    n_frames: int = DEFAULT_FRAMES,
-    seed: int = DEFAULT_SEED,
-    noise_pm: float = DEFAULT_NOISE_PM,
-    glove: Glove | None = None,
-    multiplier: int = DEFAULT_MULTIPLIER,
-    progress: ProgressFn | None = None,
-) -> DemoResult:
-    """Run the demo (module docstring); write ``out_dir/summary.json`` unless out_dir is None.
-
-    Raises ValueError for n_frames < 1 or a negative noise. Cost per frame:
-    five forward models (~4 ms each, the dominant term), five
-    reconstructions (~0.3 ms) and ten registrations (~0.6 ms; half are the
-    oracle diagnostic).
+    ``stage_progress(label)`` gives the progress callback of each stage (or None).
     """
-    if n_frames < 1:
-        raise ValueError(f"--frames must be at least 1, got {n_frames}")
-    if not noise_pm >= 0.0:
-        raise ValueError(f"noise must be >= 0 pm, got {noise_pm}")
-    glove = glove if glove is not None else load_glove()
-    placement = glove.hub.placement
-    hand = scale_hand(placement.reference_hand_length_mm, placement.reference_hand_breadth_mm)
-    tables = build_tunnel_tables(glove, multiplier)
-    registrars = {d: FiberRegistrar(tables[d]) for d in DIGITS}
-    rng = np.random.default_rng(seed)
-    fiber = glove.fiber
-    thetas = motion(n_frames)
-    acc = {d: _DigitAccumulator() for d in DIGITS}
+    cfg = config or DemoConfig()
+    g = glove or load_glove()
+    out = Path(out_dir)
+    sessions = out / "sessions"
     started = time.perf_counter()
 
-    for k in range(n_frames):
-        timestamp = k / RATE_HZ
-        pose = forward(hand, root_for_placement(placement, thetas[k]))
-        for digit in DIGITS:
-            a = acc[digit]
-            route = route_fiber(pose, digit, glove.tunnel(digit), fiber)
-            truth = route.points_mm
-            clean = wavelengths_from_curve(truth, initial_n1(truth), fiber)
-            shift = np.abs(clean - fiber.bragg_nominal_pm)
-            a.peaks_outside_window += int(np.count_nonzero(shift > fiber.channel_half_width_pm))
-            measured = clean + rng.normal(0.0, noise_pm, clean.shape)
-            a.tunnel_start_mm.append(route.tunnel_start_mm)
-            true_index = multiplier * route.tunnel_start_mm
+    def progress(label: str) -> ProgressFn | None:
+        return stage_progress(label) if stage_progress is not None else None
 
-            t0 = time.perf_counter()
-            shape = reconstruct_shape(measured, fiber)
-            t1 = time.perf_counter()
-            if not shape.ok or shape.points is None:
-                a.reconstruct_s += t1 - t0
-                a.failures += 1
-                registrars[digit].reset()
-                continue
-            result = registrars[digit].register(shape.points, timestamp)
-            t2 = time.perf_counter()
-            a.reconstruct_s += t1 - t0
-            a.register_s += t2 - t1
+    manifest = simulate_dataset(sessions, cfg.dataset, glove=g, workers=cfg.workers,
+                                progress=progress("simulate"))
+    frames = sum(r["frames"] for r in manifest["recordings"])
+    glove_frames = sum(r["glove_frames"] for r in manifest["recordings"])
+    t_sim = time.perf_counter() - started
 
-            oracle = register_fiber(truth, tables[digit])
-            if oracle.ok:
-                a.oracle_index_error.append(oracle.start_index - true_index)
-                a.oracle_fiber_error.append(
-                    float(np.max(np.linalg.norm(oracle.fiber_hub_mm - truth, axis=1))))
-            r, t, _ = kabsch(shape.points, truth)
-            a.shape_only_error.append(np.linalg.norm(shape.points @ r.T + t - truth, axis=1))
-            if not result.ok:
-                a.failures += 1
-                continue
-            a.index_error.append(result.start_index - true_index)
-            a.fiber_error.append(np.linalg.norm(result.fiber_hub_mm - truth, axis=1))
-        if progress is not None:
-            progress(k + 1, n_frames)
+    base_tables = build_tunnel_tables(g, cfg.multiplier)
+    base = _pass(sessions, cfg, g, base_tables, None, 2 * glove_frames + REFERENCE_WEIGHT * frames,
+                 progress("reference, base tunnels"))
+    refs = {k: v for sp in base for k, v in sp.references.items()}
+    align_frames = [f for sp in base for f in sp.alignment_frames]
+    alignment = estimate_tunnel_alignment(align_frames, DIGITS, scope=cfg.alignment_scope)
+    aligned_tables = build_tunnel_tables(g, cfg.multiplier, alignment=dict(alignment.transforms))
+    aligned = _pass(sessions, cfg, g, aligned_tables, refs, 2 * glove_frames,
+                    progress("reference, aligned tunnels"))
+    passes = {"base": base, "aligned": aligned}
+    table = _table(passes)
 
-    elapsed = time.perf_counter() - started
-    digits: dict[str, dict[str, Any]] = {}
-    for digit in DIGITS:
-        a = acc[digit]
-        idx = np.abs(np.array(a.index_error))
-        errors = np.array(a.fiber_error).reshape(-1, fiber.n_points)
-        oracle_idx = np.abs(np.array(a.oracle_index_error))
-        shape_only = np.array(a.shape_only_error).reshape(-1, fiber.n_points)
-        starts = np.array(a.tunnel_start_mm)
-        registered = len(a.index_error)
-        digits[digit] = {
-            "frames_registered": registered,
-            "failures": a.failures,
-            "true_tunnel_start_mm": {"min": float(starts.min()), "max": float(starts.max())},
-            "index_exact_rate": float(np.mean(idx <= 1.0)) if registered else math.nan,
-            "index_error_mm": {k: v / multiplier for k, v in _stats(idx).items()},
-            "fiber_error_mm": _stats(errors),
-            "tip_error_mm": _stats(errors[:, -1]),
-            "oracle_registration": {
-                "index_exact_rate": float(np.mean(oracle_idx <= 1.0)) if oracle_idx.size
-                else math.nan,
-                "index_error_max_mm": float(np.max(oracle_idx)) / multiplier if oracle_idx.size
-                else math.nan,
-                "fiber_error_max_mm": float(np.max(a.oracle_fiber_error)) if a.oracle_fiber_error
-                else math.nan,
-            },
-            "shape_only_error_mm": _stats(shape_only),
-            "shape_only_tip_error_mm": _stats(shape_only[:, -1]),
-            "peaks_outside_window": a.peaks_outside_window,
-            "reconstruct_ms_per_frame": 1e3 * a.reconstruct_s / n_frames,
-            "register_ms_per_frame": 1e3 * a.register_s / n_frames,
-        }
-    per = list(digits.values())
+    instance = glove_instance(g, int(manifest["glove"]["glove_seed"]), cfg.dataset.model)
     summary: dict[str, Any] = {
         "dataset": {
-            "description": "synthetic: reference hand, every digit flexing neutral <-> flexed "
-                           "(raised cosine, phase 2 pi d / 5), fibers routed through the hub "
-                           "(fiberhand.fiberpath), forward model + Gaussian noise",
-            "glove_version": glove.version,
-            "glove_model": glove.glove_model,
-            "glove_checksum": glove.checksum,
-            "handedness": glove.handedness,
-            "hand_length_mm": placement.reference_hand_length_mm,
-            "hand_breadth_mm": placement.reference_hand_breadth_mm,
-            "frames": n_frames,
-            "rate_hz": RATE_HZ,
-            "period_s": DEFAULT_PERIOD_S,
-            "flexed_deg": {d: list(v) for d, v in FLEXED_DEG.items()},
-            "noise_pm_rms": noise_pm,
-            "seed": seed,
-            "multiplier": multiplier,
-            "initial_n1": "hub z made perpendicular to the first tangent (fixed roll)",
+            "description": "simulated: ANSUR II subjects wearing one simulated glove, the "
+                           "paper's range-of-motion protocol and Leap recordings retargeted "
+                           "to each subject (manipulation), interrogator and mocap lab "
+                           "simulated with the error sources listed",
+            "sessions_dir": str(sessions),
+            "subjects": manifest["subjects"],
+            "n_sessions": cfg.dataset.n_sessions,
+            "motion_files": manifest["motion_files"],
+            "seed": cfg.dataset.seed,
+            "frames": frames,
+            "glove_frames": glove_frames,
+            "duration_s": sum(r["duration_s"] for r in manifest["recordings"]),
+            "frames_with_occlusion": {
+                p: float(np.mean([r["frames_with_occlusion"] for r in manifest["recordings"]
+                                  if r["phase"] == p])) for p in PHASES},
+            "lost_peak_fraction": float(np.mean([r["lost_peak_fraction"]
+                                                 for r in manifest["recordings"]])),
+            "error_sources": manifest["error_sources"],
+            "glove": manifest["glove"],
         },
-        "digits": digits,
-        "all_digits": {
-            "index_exact_rate": float(np.mean([v["index_exact_rate"] for v in per])),
-            "fiber_error_mean_mm": float(np.mean([v["fiber_error_mm"]["mean"] for v in per])),
-            "fiber_error_max_mm": float(np.max([v["fiber_error_mm"]["max"] for v in per])),
-            "reconstruct_ms_per_frame": float(sum(v["reconstruct_ms_per_frame"] for v in per)),
-            "register_ms_per_frame": float(sum(v["register_ms_per_frame"] for v in per)),
+        "reference": {c: table.to_dict()[c] for c in ("base", "aligned")},
+        "reference_pooled": table.pooled(),
+        "alignment": {
+            "scope": cfg.alignment_scope,
+            "from": "S{:02d}_session{}_range_of_motion".format(*cfg.alignment_session),
+            "frames": len(align_frames),
+            **_alignment_summary(alignment, instance.tunnel_bias),
         },
-        "wall_time_s": elapsed,
+        "self_calibration": _self_calibration_summary(g, cfg.dataset.model, manifest, base),
+        "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings}
+                       for c, res in passes.items()},
+        "timing_s": {"simulate": t_sim, "total": time.perf_counter() - started},
     }
-    path: Path | None = None
-    if out_dir is not None:
-        import json
+    from fiberhand.demo.plots import write_plots
 
-        directory = Path(out_dir)
-        directory.mkdir(parents=True, exist_ok=True)
-        path = directory / "summary.json"
-        path.write_text(json.dumps(summary, indent=1, allow_nan=True) + "\n", encoding="utf-8")
-    return DemoResult(summary, path)
+    files = write_plots(out, passes_scores(passes))
+    tables = table.render()
+    summary["plots"] = [f.name for f in files]
+    summary["timing_s"]["total"] = time.perf_counter() - started
+    path = out / "summary.json"
+    tmp = out / ".summary.json.partial"
+    tmp.write_text(json.dumps(summary, indent=1, allow_nan=False, default=_json_default) + "\n",
+                   encoding="utf-8")
+    os.replace(tmp, path)
+    (out / "tables.txt").write_text(tables + "\n", encoding="utf-8")
+    return DemoResult(summary, tables, out, [path, out / "tables.txt", *files])
 
 
-def format_table(result: DemoResult) -> str:
-    """A readable table of the per-digit figures."""
-    s = result.summary
-    ds = s["dataset"]
-    lines = [
-        f"fiberhand demo: glove {ds['glove_model']} v{ds['glove_version']}, hand "
-        f"{ds['hand_length_mm']:.0f} x {ds['hand_breadth_mm']:.0f} mm, {ds['frames']} frames at "
-        f"{ds['rate_hz']:.0f} Hz, noise {ds['noise_pm_rms']:g} pm RMS, seed {ds['seed']}",
-        "",
-        f"{'digit':<7} {'idx ok':>6} {'idx err mm':>10} {'fiber err mm':>14} {'tip err mm':>13} "
-        f"{'shape-only':>11} {'oracle':>6} {'recon':>6} {'reg':>6}",
-        f"{'':<7} {'(±1)':>6} {'mean/max':>10} {'mean/max':>14} {'mean/max':>13} "
-        f"{'mean mm':>11} {'idx ok':>6} {'ms':>6} {'ms':>6}",
-    ]
-    for digit, v in s["digits"].items():
-        lines.append(
-            f"{digit:<7} {100 * v['index_exact_rate']:5.0f}% "
-            f"{v['index_error_mm']['mean']:4.1f}/{v['index_error_mm']['max']:<5.1f} "
-            f"{v['fiber_error_mm']['mean']:6.2f}/{v['fiber_error_mm']['max']:<7.2f} "
-            f"{v['tip_error_mm']['mean']:6.2f}/{v['tip_error_mm']['max']:<6.2f} "
-            f"{v['shape_only_error_mm']['mean']:11.2f} "
-            f"{100 * v['oracle_registration']['index_exact_rate']:5.0f}% "
-            f"{v['reconstruct_ms_per_frame']:6.2f} {v['register_ms_per_frame']:6.2f}"
-        )
-    a = s["all_digits"]
-    lines += [
-        "",
-        f"all digits: index within 1 sample {100 * a['index_exact_rate']:.0f}%, fiber error "
-        f"mean {a['fiber_error_mean_mm']:.2f} mm, max {a['fiber_error_max_mm']:.2f} mm; per frame "
-        f"(5 fibers) reconstruction {a['reconstruct_ms_per_frame']:.2f} ms, registration "
-        f"{a['register_ms_per_frame']:.2f} ms; wall {s['wall_time_s']:.1f} s",
-        "shape-only: reconstruction rigidly fitted to the whole true fiber; oracle: registration "
-        "of the true fiber",
-    ]
-    if result.summary_path is not None:
-        lines.append(f"wrote {result.summary_path}")
-    return "\n".join(lines)
+def _json_default(value: object) -> object:
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def passes_scores(passes: Mapping[str, Sequence[_SessionPass]]
+                  ) -> dict[str, dict[str, tuple[str, SessionScores]]]:
+    """condition -> recording stem -> (phase, scores), for the plots."""
+    return {c: {r.stem: (r.phase, r.scores) for sp in res for r in sp.recordings}
+            for c, res in passes.items()}

@@ -1,78 +1,62 @@
-"""End-to-end checks of the part-1 demo: shape reconstruction + registration vs routed truth."""
+"""The demo end to end on a tiny dataset: outputs, keys, plots, and the CLI's errors."""
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from fiberhand.demo import FLEXED_DEG, DemoResult, flexed_pose, initial_n1, motion, run_demo
+from fiberhand.cli import main
+from fiberhand.demo import DemoConfig, run_demo
 from fiberhand.glove import DIGITS
-from fiberhand.handmodel import PARAMETER_INDEX, neutral_pose, within_limits
+from fiberhand.simulator.data import data_file
+from fiberhand.simulator.dataset import DatasetConfig
+
+WAVE = data_file("motion/leap/wave_hand11_right.npz")
+TINY = DemoConfig(dataset=DatasetConfig(motion_files=(WAVE,), n_subjects=1, n_sessions=2,
+                                        seed=2, max_seconds=0.5), workers=2)
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
+def tiny(tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("demo")
-    return run_demo(out, n_frames=24, seed=1)
+    return out, run_demo(out, TINY)
 
 
-def test_motion_stays_in_limits_and_moves_each_digit() -> None:
-    thetas = motion(120)
-    assert thetas.shape == (120, 28)
-    assert all(within_limits(th) for th in thetas)
-    assert within_limits(flexed_pose())
-    for digit, values in FLEXED_DEG.items():
-        i = PARAMETER_INDEX["thumb_mcp" if digit == "thumb" else f"{digit}_pip"]
-        span = np.degrees(thetas[:, i].max() - thetas[:, i].min())
-        rest = np.degrees(neutral_pose()[i])
-        assert span == pytest.approx(values[2] - rest, abs=1.0)  # one full period in 120 frames
+def test_summary_has_the_documented_keys(tiny) -> None:
+    out, result = tiny
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(result.summary))
+    for condition in ("base", "aligned"):
+        for phase in ("range_of_motion", "manipulation"):
+            cell = summary["reference"][condition][phase]
+            assert set(cell) >= {"fiber_to_marker_mm", "mkpe_mm", "fmkpe_mm",
+                                 "per_finger_fmkpe_mm"}
+            assert list(cell["per_finger_fmkpe_mm"]) == list(DIGITS)
+            assert cell["n_frames"] > 0
+    ds = summary["dataset"]
+    assert len(ds["subjects"]) == 1 and ds["n_sessions"] == 2 and ds["motion_files"] == [
+        WAVE.name]
+    assert set(summary["alignment"]["per_digit"]) == set(DIGITS)
+    assert summary["alignment"]["from"] == "S00_session0_range_of_motion"
+    assert len(summary["recordings"]["base"]) == 4
 
 
-def test_initial_n1_is_a_unit_normal() -> None:
-    pts = np.cumsum(np.tile([0.0, 0.0, 1.0], (5, 1)), axis=0)  # tangent along z: falls back to x
-    n1 = initial_n1(pts)
-    assert np.isclose(np.linalg.norm(n1), 1.0) and abs(n1[2]) < 1e-12
+def test_tables_plots_and_recordings_are_written(tiny) -> None:
+    out, result = tiny
+    assert "Table I" in result.tables and "Table II" in result.tables
+    assert (out / "tables.txt").read_text().strip() == result.tables.strip()
+    for name in ("landmark_error_histograms.png", "fingertip_error_traces.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(list((out / "sessions").glob("*.mcap"))) == 4
+    assert (out / "sessions" / "manifest.json").is_file()
 
 
-def test_summary_written_and_complete(small_run: DemoResult) -> None:
-    assert small_run.summary_path is not None
-    doc = json.loads(Path(small_run.summary_path).read_text())
-    assert doc["dataset"]["frames"] == 24 and doc["dataset"]["seed"] == 1
-    assert doc["dataset"]["noise_pm_rms"] == 2.0
-    assert list(doc["digits"]) == list(DIGITS)
-    for v in doc["digits"].values():
-        assert v["failures"] == 0 and v["frames_registered"] == 24
-        for key in ("fiber_error_mm", "tip_error_mm", "index_error_mm", "shape_only_error_mm"):
-            assert math.isfinite(v[key]["mean"]) and v[key]["max"] >= v[key]["mean"]
-        assert 0.0 <= v["index_exact_rate"] <= 1.0
-        assert v["reconstruct_ms_per_frame"] > 0 and v["register_ms_per_frame"] > 0
-
-
-def test_seeded_runs_repeat() -> None:
-    a = run_demo(None, n_frames=3, seed=5).digits
-    b = run_demo(None, n_frames=3, seed=5).digits
-    for d in DIGITS:
-        assert a[d]["fiber_error_mm"] == b[d]["fiber_error_mm"]
-
-
-def test_registration_of_the_true_route_finds_the_tunnel(small_run: DemoResult) -> None:
-    # Registration alone (true geometry, no shape error): measured worst 0.43 mm of slide
-    # (1.28 upsampled samples, ring) over the 120-frame default; the tip then moves up to
-    # 3.8 mm because a short curved tunnel constrains the rotation weakly.
-    for v in small_run.digits.values():
-        assert v["oracle_registration"]["index_error_max_mm"] < 0.5
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "knuckle bends (radius ~10 mm at the loop height) are not resolvable by 26 gratings at "
-    "10 mm; the smeared curvature next to the hub moves registration's slide by 1.3-2.3 mm "
-    "on average. Measured at the default (120 frames, 2 pm, seed 0): mean fiber error "
-    "2.8-7.0 mm per digit; shape alone (best rigid fit) 0.9-2.2 mm. See host/README.md."))
-def test_registered_fibers_match_the_truth(small_run: DemoResult) -> None:
-    for digit, v in small_run.digits.items():
-        assert v["fiber_error_mm"]["mean"] < 0.5, digit
-        assert v["index_exact_rate"] >= 0.9, digit
+def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--out", str(tmp_path), "--motion", str(tmp_path / "none.npz")]) == 2
+    assert "none.npz does not exist" in capsys.readouterr().err
+    assert main(["simulate", "--out", str(tmp_path), "--disable", "no_such_source"]) == 2
+    assert "unknown error source 'no_such_source'" in capsys.readouterr().err
+    assert main(["simulate", "--out", str(tmp_path), "--set", "wavelength_noise_pm"]) == 2
+    assert "NAME=VALUE" in capsys.readouterr().err

@@ -3,8 +3,8 @@
 `session_reference` runs `mocap_reference` on every mocap frame of a
 recording (hub alignment from the hub markers, hand-model fit to the hand
 markers), warm-starting each fit from the previous one; a cold start (the
-first frame, or after a failed fit) begins at the glove's nominal hub seat
-with the extra digit starts of `DIGIT_STARTS`. It depends only on the mocap
+first frame, or after a frame with no fit) begins at the glove's nominal hub
+seat with the extra digit starts of `DIGIT_STARTS`. It depends only on the mocap
 side, so one reference scores every condition (base, aligned, firmware).
 
 `score_session` scores a glove output (per glove frame: registered fibers
@@ -31,10 +31,9 @@ FloatArray = NDArray[np.float64]
 ProgressFn = Callable[[int], None]
 
 #: Relative cost decrease that ends a frame's marker fit. Warm-started fits
-#: stop within 0.01 mm (median) of fits run to 1e-12, at a quarter of the cost;
-#: fits that stall at joint limits are then reported converged instead of
-#: hitting the iteration bound (measured on simulated manipulation: 94 % vs 70 %).
-SESSION_FIT_TOL = 1e-6
+#: then stop within 0.01 mm (median) of fits run to 1e-12, at about a quarter
+#: of the iterations; landmark errors are reported to 0.01 mm.
+SESSION_FIT_TOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -77,7 +76,10 @@ def session_reference(session: Session, glove: Glove, shape: HandShape,
         ref = mocap_reference(glove.hub.markers_mm, markers[hub_idx], hand, shape, start,
                               marker_set, extra_starts=extra, fit_tol=SESSION_FIT_TOL)
         refs.append(ref)
-        previous = ref.fit.theta if ref.fit is not None and ref.fit.ok else None
+        # A fit that hit its bound is still near the hand: the next frame starts
+        # there; only a frame without a fit (no alignment, too few markers) resets.
+        usable = ref.fit is not None and ref.fit.status != "too_few_markers"
+        previous = ref.fit.theta if usable and ref.fit is not None else None
         if progress is not None and ((j + 1) % 30 == 0 or j + 1 == frames.size):
             progress(j + 1)
     return SessionReference(session.t_ns[frames], tuple(refs))

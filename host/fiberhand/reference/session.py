@@ -146,17 +146,17 @@ def solve_session(registered: RegisteredSession, shape: HandShape, placement: Hu
     for g in range(n_g):
         fibers = registered.frame(g)
         t_s = float(registered.t_ns[g]) / 1e9
-        if all(f is None for f in fibers.values()):
-            continue
-        gap = None if previous_t is None else t_s - previous_t
-        # A cold start begins with the palm on the hub seat (the neutral root
-        # would put the wrist at the hub origin, too far for the bounded solve).
-        initial = previous if previous is not None else root_for_placement(placement)
-        result = solve_frame(shape, fibers, placement=placement, initial=initial,
-                             previous=previous, gap_s=gap)
-        theta[g], converged[g], iterations[g] = result.theta, result.converged, result.iterations
-        landmarks[g] = forward(shape, result.theta).landmarks
-        previous, previous_t = result.theta, t_s
+        if any(f is not None for f in fibers.values()):
+            gap = None if previous_t is None else t_s - previous_t
+            # A cold start begins with the palm on the hub seat (the neutral root
+            # would put the wrist at the hub origin, too far for the bounded solve).
+            initial = previous if previous is not None else root_for_placement(placement)
+            result = solve_frame(shape, fibers, placement=placement, initial=initial,
+                                 previous=previous, gap_s=gap)
+            theta[g], converged[g] = result.theta, result.converged
+            iterations[g] = result.iterations
+            landmarks[g] = forward(shape, result.theta).landmarks
+            previous, previous_t = result.theta, t_s
         if progress is not None and ((g + 1) % 30 == 0 or g + 1 == n_g):
             progress(g + 1)
     return PosedSession(registered.t_ns, theta, landmarks, converged, iterations,
