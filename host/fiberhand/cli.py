@@ -249,7 +249,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"phases, {ds['duration_s']:.0f} s of motion ({ds['frames']} frames at 60 Hz, "
           f"{ds['glove_frames']} glove frames), seed {ds['seed']}")
     print(f"tunnel alignment ({a['scope']}) from {a['from']}: marker RMS "
-          f"{a['rms_before_mm']:.2f} -> {a['rms_after_mm']:.2f} mm over {a['n_pairs']} markers")
+          f"{a['rms_before_mm']:.2f} -> {a['rms_after_mm']:.2f} mm over {a['n_pairs']} markers "
+          f"({a['n_rejected']} rejected as outliers)")
+    for d, v in a["per_digit"].items():
+        verdict = "applied" if a["applied"][d] else "NOT applied (beyond the limits)"
+        print(f"  {d:<6} {v['rotation_deg']:5.2f} deg {v['displacement_mm']:5.2f} mm "
+              f"(injected bias {v['injected_bias_deg']:.2f} deg {v['injected_bias_mm']:.2f} mm)"
+              f": {verdict}")
     print()
     print(result.tables)
     print()

@@ -90,8 +90,35 @@ def _rms(pairs: list[Pair], r: FloatArray, t: FloatArray) -> float:
     return float(np.sqrt(np.mean(_distances(pairs, r, t) ** 2)))
 
 
+def _system(pairs: list[Pair], r: FloatArray, t: FloatArray, weights: FloatArray | None
+            ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Normal equations (h, g), the projected residual norms and the Tukey weights at (r, t).
+
+    ``weights`` None: computed here from the robust scale of these residuals.
+    """
+    jac, res = [], []
+    for f, m in pairs:
+        q, tangent = nearest_on_polyline(f @ r.T + t, m)
+        j = np.hstack([-_hat(q), np.eye(3)])
+        e = q - m
+        if tangent is not None:
+            proj = np.eye(3) - np.outer(tangent, tangent)
+            j, e = proj @ j, proj @ e
+        jac.append(j)
+        res.append(e)
+    jj, ee = np.array(jac), np.array(res)  # (P, 3, 6), (P, 3)
+    norms = np.linalg.norm(ee, axis=1)
+    if weights is None:
+        scale = max(1.4826 * float(np.median(norms)), MIN_SCALE_MM)
+        u = norms / (TUKEY_C * scale)
+        weights = np.where(u < 1.0, (1.0 - u * u) ** 2, 0.0)
+    h = np.einsum("p,pki,pkj->ij", weights, jj, jj)
+    g = np.einsum("p,pki,pk->i", weights, jj, ee)
+    return h, g, norms, weights
+
+
 def _fit(pairs: list[Pair], iterations: int) -> tuple[Transform, int, FloatArray]:
-    """Robust Gauss-Newton on marker-to-curve distances, A updated on the left (A <- exp(w) A + dt).
+    """Robust Levenberg-Marquardt on marker-to-curve distances, A <- exp(w) A + dt (left update).
 
     Each residual is the marker's offset from its nearest point on the
     aligned fiber, with the component along the fiber projected out (a
@@ -100,31 +127,33 @@ def _fit(pairs: list[Pair], iterations: int) -> tuple[Transform, int, FloatArray
     Residuals are Tukey-weighted with the robust scale (1.4826 x median
     distance, at least ``MIN_SCALE_MM``) re-estimated every iteration, so
     frames where registration slid to a wrong minimum (tens of mm off) lose
-    their weight as the others align and do not pull the tunnels. Returns the
-    transform, the iterations and the final weights.
+    their weight as the others align and do not pull the tunnels. A step is
+    taken only if it lowers the weighted cost (damping raised otherwise), so
+    a nearly straight fiber (rotation about its own axis barely observed)
+    cannot send the solve away. Returns the transform, the iterations and
+    the final weights.
     """
     r, t = np.eye(3), np.zeros(3)
-    weights = np.ones(len(pairs))
+    mu = 1e-4
     done = 0
+    h, g, norms, weights = _system(pairs, r, t, None)
     while done < iterations:
         done += 1
-        scale = max(1.4826 * float(np.median(_distances(pairs, r, t))), MIN_SCALE_MM)
-        cut = TUKEY_C * scale
-        h, g = np.zeros((6, 6)), np.zeros(6)
-        for k, (f, m) in enumerate(pairs):
-            q, tangent = nearest_on_polyline(f @ r.T + t, m)
-            j = np.hstack([-_hat(q), np.eye(3)])
-            res = q - m
-            if tangent is not None:
-                proj = np.eye(3) - np.outer(tangent, tangent)
-                j, res = proj @ j, proj @ res
-            u = float(np.linalg.norm(res)) / cut
-            weights[k] = (1.0 - u * u) ** 2 if u < 1.0 else 0.0
-            h += weights[k] * (j.T @ j)
-            g += weights[k] * (j.T @ res)
-        step = -np.linalg.solve(h + 1e-9 * np.eye(6), g)
-        dr = Rotation.from_rotvec(step[:3]).as_matrix()
-        r, t = dr @ r, dr @ t + step[3:]
+        cost = float(np.sum(weights * norms**2))
+        accepted = False
+        while mu < 1e8:
+            step = -np.linalg.solve(h + mu * np.diag(np.diag(h)) + 1e-9 * np.eye(6), g)
+            dr = Rotation.from_rotvec(step[:3]).as_matrix()
+            r_try, t_try = dr @ r, dr @ t + step[3:]
+            _, _, n_try, _ = _system(pairs, r_try, t_try, weights)
+            if float(np.sum(weights * n_try**2)) < cost:
+                accepted = True
+                break
+            mu *= 4.0
+        if not accepted:
+            break
+        r, t, mu = r_try, t_try, max(mu / 3.0, 1e-9)
+        h, g, norms, weights = _system(pairs, r, t, None)
         if np.max(np.abs(step)) < 1e-10:
             break
     return (r, t), done, weights

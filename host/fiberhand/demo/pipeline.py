@@ -69,6 +69,10 @@ class DemoConfig:
     multiplier: int = 3
     alignment_session: tuple[int, int] = (0, 0)  # (subject, session) whose RoM is used
     alignment_scope: Literal["digit", "glove"] = "digit"
+    #: Largest correction a station accepts per tunnel (deg, mm at the tunnel's
+    #: points): manufacturing bias is a fraction of this; beyond it the
+    #: estimate reflects bad registrations, and the tunnel keeps its CAD shape.
+    alignment_limits: tuple[float, float] = (3.0, 3.0)
     workers: int | None = None
 
 
@@ -197,17 +201,36 @@ def _self_calibration_summary(glove: Glove, model: ErrorModel, manifest: Mapping
     return out
 
 
-def _alignment_summary(alignment: TunnelAlignment, truth: Mapping[str, Any]) -> dict[str, Any]:
+def _at_tunnel(glove: Glove, digit: str, a: Any, b: Any) -> tuple[float, float]:
+    """Angle (deg) between two rigid transforms and their largest difference (mm) over the
+    digit's tunnel points (a rotation about the hub origin moves a far tunnel a lot)."""
+    (ra, ta), (rb, tb) = a, b
+    pts = glove.tunnel(digit).points_mm
+    moved = np.linalg.norm(pts @ (ra - rb).T + (ta - tb), axis=1)
+    return float(np.degrees(Rotation.from_matrix(ra @ rb.T).magnitude())), float(moved.max())
+
+
+def _within_limits(glove: Glove, alignment: TunnelAlignment,
+                   limits: tuple[float, float]) -> dict[str, bool]:
+    identity = (np.eye(3), np.zeros(3))
+    return {d: all(v <= lim for v, lim in zip(_at_tunnel(glove, d, tr, identity), limits,
+                                                strict=True))
+            for d, tr in alignment.transforms.items()}
+
+
+def _alignment_summary(glove: Glove, alignment: TunnelAlignment,
+                       truth: Mapping[str, Any]) -> dict[str, Any]:
+    identity = (np.eye(3), np.zeros(3))
     per_digit = {}
-    for d, (r, t) in alignment.transforms.items():
-        true_r, true_t = truth[d]
+    for d, tr in alignment.transforms.items():
         # The alignment maps CAD tunnels onto the true ones: compare with the bias.
-        err_r = Rotation.from_matrix(r @ true_r.T).magnitude()
+        rot, disp = _at_tunnel(glove, d, tr, identity)
+        err_rot, err_disp = _at_tunnel(glove, d, tr, truth[d])
+        bias_rot, bias_disp = _at_tunnel(glove, d, truth[d], identity)
         per_digit[d] = {
-            "rotation_deg": float(np.degrees(Rotation.from_matrix(r).magnitude())),
-            "translation_mm": float(np.linalg.norm(t)),
-            "vs_injected_bias_deg": float(np.degrees(err_r)),
-            "vs_injected_bias_mm": float(np.linalg.norm(t - true_t)),
+            "rotation_deg": rot, "displacement_mm": disp,
+            "injected_bias_deg": bias_rot, "injected_bias_mm": bias_disp,
+            "vs_injected_bias_deg": err_rot, "vs_injected_bias_mm": err_disp,
         }
     return {"rms_before_mm": alignment.rms_before_mm, "rms_after_mm": alignment.rms_after_mm,
             "n_pairs": alignment.n_pairs, "n_rejected": alignment.n_rejected,
@@ -283,7 +306,9 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     refs = {k: v for sp in base for k, v in sp.references.items()}
     align_frames = [f for sp in base for f in sp.alignment_frames]
     alignment = estimate_tunnel_alignment(align_frames, DIGITS, scope=cfg.alignment_scope)
-    aligned_tables = build_tunnel_tables(g, cfg.multiplier, alignment=dict(alignment.transforms))
+    accepted = _within_limits(g, alignment, cfg.alignment_limits)
+    aligned_tables = build_tunnel_tables(g, cfg.multiplier, alignment={
+        d: tr for d, tr in alignment.transforms.items() if accepted[d]})
     aligned = _pass(sessions, cfg, g, aligned_tables, refs, 2 * glove_frames,
                     progress("reference, aligned tunnels"))
     passes = {"base": base, "aligned": aligned}
@@ -318,7 +343,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
             "scope": cfg.alignment_scope,
             "from": "S{:02d}_session{}_range_of_motion".format(*cfg.alignment_session),
             "frames": len(align_frames),
-            **_alignment_summary(alignment, instance.tunnel_bias),
+            "limits": {"rotation_deg": cfg.alignment_limits[0],
+                       "displacement_mm": cfg.alignment_limits[1]},
+            "applied": accepted,
+            **_alignment_summary(g, alignment, instance.tunnel_bias),
         },
         "self_calibration": _self_calibration_summary(g, cfg.dataset.model, manifest, base),
         "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings}

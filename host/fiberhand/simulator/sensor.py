@@ -62,11 +62,14 @@ DEFAULT_ERROR_SOURCES: Mapping[str, ErrorSource] = {
         True, 0.5, "deg RMS per core",
         "angular position of each outer core; drawing and preform tolerance"),
     "hub_placement_deg": ErrorSource(
-        True, 2.0, "deg RMS per axis",
-        "the hub's seat on the dorsum after a doff/don; a glued hub on knit fabric shifts by "
-        "a few degrees (the paper self-calibrates it per session)"),
+        True, 2.0, "deg RMS about the dorsal normal (half that for tilt)",
+        "the hub's seat on the dorsum after a doff/don; a glued hub on knit fabric turns by "
+        "a few degrees in the skin's plane, and rocks less on the curved dorsum (the paper "
+        "self-calibrates it per session)"),
     "hub_placement_mm": ErrorSource(
-        True, 2.0, "mm RMS per axis", "the hub's seat on the dorsum after a doff/don"),
+        True, 2.0, "mm RMS in the dorsum's plane (a quarter of it along the normal)",
+        "the hub's seat on the dorsum after a doff/don: the fabric slides over the skin, "
+        "but the hub rests on it and only compresses the tissue under it by about 0.5 mm"),
     "loop_shift_mm": ErrorSource(
         True, 0.7, "mm RMS, lateral",
         "the 0.4 mm tube in a fabric loop about 2 mm wide sits off-centre; set at each don"),
@@ -180,11 +183,13 @@ def session_state(glove: Glove, session_seed: int, model: ErrorModel) -> Session
     """Draw a don's hub seat and loop offsets (deterministic in ``session_seed``)."""
     rng = np.random.default_rng([session_seed, 0x5E])
     nominal = glove.hub.placement
-    r = _small_rotation(rng, model.magnitude("hub_placement_deg"))
+    # Palm-frame axes: x distal, y radial, z dorsal (the dorsum's normal).
+    sigma_deg = model.magnitude("hub_placement_deg") * np.array([0.5, 0.5, 1.0])
+    r = np.asarray(Rotation.from_rotvec(np.radians(sigma_deg) * rng.normal(size=3)).as_matrix())
+    sigma_mm = model.magnitude("hub_placement_mm") * np.array([1.0, 1.0, 0.25])
     placement = dataclasses.replace(
         nominal, rotation=r @ nominal.rotation,
-        translation_mm=nominal.translation_mm
-        + model.magnitude("hub_placement_mm") * rng.normal(size=3))
+        translation_mm=nominal.translation_mm + sigma_mm * rng.normal(size=3))
     shifts = {d: model.magnitude("loop_shift_mm") * rng.normal(size=2) for d in DIGITS}
     return SessionState(placement, shifts)
 

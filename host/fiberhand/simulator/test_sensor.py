@@ -169,3 +169,15 @@ def test_error_model_rejects_unknown_and_bad_settings() -> None:
         ErrorModel().with_source("wavelength_noise_pm", magnitude=float("nan"))
     assert ErrorModel().with_source("wavelength_noise_pm", enabled=False).magnitude(
         "wavelength_noise_pm") == 0.0
+
+
+def test_hub_seat_spread_is_flatter_along_the_dorsal_normal() -> None:
+    model = ErrorModel()
+    nominal = GLOVE.hub.placement
+    shifts, turns = [], []
+    for seed in range(600):
+        p = session_state(GLOVE, seed, model).placement
+        shifts.append(p.translation_mm - nominal.translation_mm)
+        turns.append(Rotation.from_matrix(p.rotation @ nominal.rotation.T).as_rotvec())
+    np.testing.assert_allclose(np.std(shifts, axis=0), [2.0, 2.0, 0.5], rtol=0.1)
+    np.testing.assert_allclose(np.degrees(np.std(turns, axis=0)), [1.0, 1.0, 2.0], rtol=0.1)
