@@ -278,7 +278,7 @@ def build_document() -> dict:
     half = np.radians(HUB_PITCH_DEG) / 2.0
     document = {
         "schema": "fiberhand.glove",
-        "version": "1.1.0",
+        "version": "1.1.1",  # 1.1.1: search ranges from the knuckle-lifting fiber route
         "glove_model": "FH-L1",
         "handedness": "right",
         "generated_by": "tools/glove_design/make_glove_v1.py -- do not edit; regenerate",
