@@ -50,6 +50,12 @@ def default_motion_files() -> list[Path]:
     return [data_file(f"motion/leap/{name}.npz") for name in DEFAULT_MOTIONS]
 
 
+def subjects(config: DatasetConfig) -> tuple[Subject, ...]:
+    """The dataset's subjects; their bones spread by the ``bone_spread`` error source."""
+    return sample_subjects(config.n_subjects, config.seed,
+                           bone_sd_fraction=config.model.magnitude("bone_spread"))
+
+
 def _seed(seed: int, *keys: int) -> int:
     return int(np.random.SeedSequence([seed, *keys]).generate_state(1, np.uint64)[0] >> 1)
 
@@ -108,7 +114,7 @@ def _motion(config: DatasetConfig, subject: Subject, phase: str) -> Motion:
 
 def _simulate_one(out_dir: Path, config: DatasetConfig, glove: Glove,
                   rec: Recording) -> SessionStats:
-    subject = sample_subjects(config.n_subjects, config.seed)[rec.subject]
+    subject = subjects(config)[rec.subject]
     instance = glove_instance(glove, _seed(config.seed, 1), config.model)
     state = session_state(glove, rec.session_seed, config.model)
     motion = _motion(config, subject, rec.phase)
@@ -124,8 +130,8 @@ def _simulate_one(out_dir: Path, config: DatasetConfig, glove: Glove,
 
 def expected_frames(config: DatasetConfig) -> int:
     """Frames the dataset will hold (for progress), from the motions' lengths."""
-    subjects = sample_subjects(config.n_subjects, config.seed)
-    per_session = sum(_motion(config, subjects[0], p).n_frames for p in PHASES)
+    first = subjects(config)[0]
+    per_session = sum(_motion(config, first, p).n_frames for p in PHASES)
     return config.n_subjects * config.n_sessions * per_session
 
 
@@ -146,7 +152,7 @@ def simulate_dataset(out_dir: str | Path, config: DatasetConfig | None = None, *
     started = time.perf_counter()
     stats = run_tasks(_simulate_one, [(folder, cfg, g, r) for r in recordings], total=total,
                       workers=workers, progress=progress)
-    subjects = sample_subjects(cfg.n_subjects, cfg.seed)
+    people = subjects(cfg)
     manifest = {
         "format": "fiberhand simulated dataset",
         "software_version": software_version(),
@@ -158,7 +164,7 @@ def simulate_dataset(out_dir: str | Path, config: DatasetConfig | None = None, *
                               "reason": s.reason} for n, s in cfg.model.sources.items()},
         "subjects": [{"id": f"S{s.index:02d}", "ansur_row": s.ansur_row, "gender": s.gender,
                       "hand_length_mm": s.hand_length_mm, "hand_breadth_mm": s.hand_breadth_mm,
-                      "true_hand_length_mm": s.true_hand_length_mm} for s in subjects],
+                      "true_hand_length_mm": s.true_hand_length_mm} for s in people],
         "recordings": [{"subject": f"S{r.subject:02d}", "session": r.session, "phase": r.phase,
                         "seed": r.seed, "session_seed": r.session_seed, **st.to_dict()}
                        for r, st in zip(recordings, stats, strict=True)],

@@ -30,6 +30,7 @@ from scipy.spatial.transform import Rotation
 from fiberhand.glove import DIGITS, FiberSpec, Glove, HubPlacement, TunnelSpec
 from fiberhand.handmodel import LOCATOR_INDEX, HandPose
 from fiberhand.shape import wavelengths_from_curve
+from fiberhand.simulator.subjects import BONE_SD_FRACTION
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -46,6 +47,11 @@ class ErrorSource:
 
 
 DEFAULT_ERROR_SOURCES: Mapping[str, ErrorSource] = {
+    "bone_spread": ErrorSource(
+        True, BONE_SD_FRACTION, "fraction of each bone's length, 1 sigma",
+        "the subject's true bones against the hand model scaled from the measured hand "
+        "length and breadth (`subjects.BONE_SD_FRACTION`: Buryanov & Kotiuk's between-person "
+        "spread less what hand length explains); the model mismatch the paper names"),
     "tunnel_bias_deg": ErrorSource(
         True, 0.8, "deg RMS per axis",
         "tunnel rotation about its centroid. A 1 mm bore around the 0.4 mm tube leaves 0.3 mm "
