@@ -7,13 +7,14 @@ VENV := build/venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all demo test test-host lint setup clean help
+.PHONY: all demo test test-host test-firmware lint setup clean help
 
 all: test
 
 help:
 	@echo "make demo   - run the main job on the built-in default dataset"
 	@echo "make test   - install what is needed and run every test suite and check"
+	@echo "              (host pytest, firmware ctest, ruff, mypy)"
 	@echo "make setup  - only create build/venv with the host package"
 	@echo "make clean  - remove build/"
 
@@ -46,10 +47,21 @@ $(STAMP): $(PIP_STAMP) $(PB_MANIFEST)
 demo: $(STAMP)
 	$(VENV)/bin/fiberhand demo --out build/demo
 
-test: test-host lint
+test: test-host test-firmware lint
 
 test-host: $(STAMP)
 	cd host && ../$(PY) -m pytest
+
+# Firmware, x86-64 host build (firmware/README.md): cmake + GoogleTest via ctest.
+FW_BUILD := build/firmware-host
+FW_TOOLS := cmake g++ libgtest-dev
+test-firmware:
+	@command -v cmake >/dev/null && command -v g++ >/dev/null && \
+	  test -f /usr/include/gtest/gtest.h || { \
+	  echo "installing $(FW_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FW_TOOLS); }
+	cmake -S firmware -B $(FW_BUILD) -DCMAKE_BUILD_TYPE=Release
+	cmake --build $(FW_BUILD) -j2
+	ctest --test-dir $(FW_BUILD) --output-on-failure
 
 lint: $(STAMP)
 	$(PY) -m ruff check --config host/pyproject.toml host tools

@@ -1,0 +1,40 @@
+# fiberhand firmware: the fixed-point pipeline. Target "host" = x86-64 build
+# with GoogleTest tests (ctest). Libraries are built with -mgeneral-regs-only
+# on x86, so any floating point in them is a compile error; tests may use
+# double as their oracle.
+cmake_minimum_required(VERSION 3.20)
+project(fiberhand_firmware LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+
+set(FH_WARNINGS -Wall -Wextra -Wpedantic -Wconversion -Wsign-conversion -Wshadow
+    -Wold-style-cast -Wcast-qual -Wnull-dereference -Wdouble-promotion -Werror)
+set(FH_FIRMWARE_FLAGS -fno-exceptions -fno-rtti ${FH_WARNINGS})
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  set(FH_NO_FLOAT -mgeneral-regs-only)
+  # Prove the guard works: floating-point code must not compile with it.
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_FLAGS -mgeneral-regs-only)
+  check_cxx_source_compiles("double f(double x) { return x * 1.5; } int main() { return 0; }"
+                            FH_FLOAT_SLIPS_THROUGH)
+  unset(CMAKE_REQUIRED_FLAGS)
+  if(FH_FLOAT_SLIPS_THROUGH)
+    message(FATAL_ERROR "-mgeneral-regs-only does not reject floating point on this compiler")
+  endif()
+endif()
+
+add_library(fh_numerics STATIC numerics/fixed_math.cpp)
+target_include_directories(fh_numerics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_options(fh_numerics PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
+enable_testing()
+find_package(GTest REQUIRED)
+
+add_executable(fh_numerics_test tests/test_fixed.cpp tests/test_fixed_math.cpp
+               tests/no_heap.cpp)
+target_link_libraries(fh_numerics_test PRIVATE fh_numerics GTest::gtest_main)
+target_compile_options(fh_numerics_test PRIVATE ${FH_WARNINGS})
+include(GoogleTest)
+gtest_discover_tests(fh_numerics_test)

@@ -1,0 +1,95 @@
+// Fixed-point scalars with an explicit Q format, defined rounding and saturation.
+//
+// Q<F> holds a value v as the int32 raw = round(v * 2^F). Conversions between
+// formats and products round to nearest, ties away from zero; every result
+// that would leave int32 saturates to INT32_MIN / INT32_MAX (no wrap, no UB:
+// intermediates are int64, and right shifts of negative values are done on
+// magnitudes). Quantities and their formats (DESIGN.md, firmware rules):
+//   Pos  = Q<16>  positions in mm (Q15.16, +-32768 mm, 1.5e-5 mm)
+//   Unit = Q<30>  unit-vector components, rotation entries, sin/cos (Q1.30)
+//   Angle= Q<28>  angles in rad (Q3.28, +-8 rad)
+#pragma once
+
+#include <cstdint>
+#include <limits>
+
+namespace fh {
+
+constexpr int32_t saturate32(int64_t v) {
+  if (v > std::numeric_limits<int32_t>::max()) return std::numeric_limits<int32_t>::max();
+  if (v < std::numeric_limits<int32_t>::min()) return std::numeric_limits<int32_t>::min();
+  return static_cast<int32_t>(v);
+}
+
+// v / 2^s rounded to nearest, ties away from zero; s in [0, 62]. |v| must be
+// below 2^63 - 2^61 (true for any product of two int32 values).
+constexpr int64_t shift_round(int64_t v, int s) {
+  if (s == 0) return v;
+  const uint64_t half = uint64_t{1} << (s - 1);
+  if (v >= 0) return static_cast<int64_t>((static_cast<uint64_t>(v) + half) >> s);
+  const uint64_t mag = static_cast<uint64_t>(-(v + 1)) + 1U;  // |v| without overflow
+  return -static_cast<int64_t>((mag + half) >> s);
+}
+
+template <int F>
+struct Q {
+  static_assert(F >= 0 && F <= 31, "Q format needs 0..31 fraction bits");
+  static constexpr int frac_bits = F;
+  int32_t raw = 0;
+
+  static constexpr Q from_raw(int32_t r) { return Q{r}; }
+  static constexpr Q from_int(int32_t i) {
+    return Q{saturate32(static_cast<int64_t>(i) * (int64_t{1} << F))};
+  }
+  static constexpr Q max() { return Q{std::numeric_limits<int32_t>::max()}; }
+  static constexpr Q min() { return Q{std::numeric_limits<int32_t>::min()}; }
+
+  // Convert to another format (rounded, saturated).
+  template <int G>
+  constexpr Q<G> as() const {
+    if constexpr (G >= F) {
+      return Q<G>{saturate32(static_cast<int64_t>(raw) * (int64_t{1} << (G - F)))};
+    } else {
+      return Q<G>{saturate32(shift_round(raw, F - G))};
+    }
+  }
+};
+
+template <int F>
+constexpr Q<F> operator+(Q<F> a, Q<F> b) {
+  return Q<F>{saturate32(int64_t{a.raw} + b.raw)};
+}
+template <int F>
+constexpr Q<F> operator-(Q<F> a, Q<F> b) {
+  return Q<F>{saturate32(int64_t{a.raw} - b.raw)};
+}
+template <int F>
+constexpr Q<F> operator-(Q<F> a) {
+  return Q<F>{saturate32(-int64_t{a.raw})};
+}
+template <int F>
+constexpr bool operator==(Q<F> a, Q<F> b) { return a.raw == b.raw; }
+template <int F>
+constexpr bool operator<(Q<F> a, Q<F> b) { return a.raw < b.raw; }
+
+// Product of Q<A> and Q<B> in the format Q<R> (one rounding).
+template <int R, int A, int B>
+constexpr Q<R> mul(Q<A> a, Q<B> b) {
+  const int64_t p = int64_t{a.raw} * b.raw;  // exact: |p| < 2^62
+  constexpr int shift = A + B - R;
+  if constexpr (shift >= 0) {
+    return Q<R>{saturate32(shift_round(p, shift))};
+  } else {
+    static_assert(A + B - R > -32, "result format too fine");
+    const int64_t lim = std::numeric_limits<int64_t>::max() >> (-shift);
+    if (p > lim) return Q<R>::max();
+    if (p < -lim) return Q<R>::min();
+    return Q<R>{saturate32(p * (int64_t{1} << (-shift)))};
+  }
+}
+
+using Pos = Q<16>;
+using Unit = Q<30>;
+using Angle = Q<28>;
+
+}  // namespace fh

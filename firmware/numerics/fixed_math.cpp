@@ -1,0 +1,124 @@
+#include "numerics/fixed_math.hpp"
+
+namespace fh {
+namespace {
+
+constexpr int kQ = 31;                  // internal format of the polynomials
+constexpr int64_t kOne = int64_t{1} << kQ;
+// pi/2 in Q3.60 and pi/4, pi/2, pi in Q1.31 (rounded).
+constexpr int64_t kHalfPiQ60 = 1811004864519280711LL;
+constexpr int64_t kQuarterPi = 1686629713LL;
+constexpr int64_t kHalfPi = 3373259426LL;
+constexpr int64_t kPi = 6746518852LL;
+constexpr int64_t kTanPi8 = 889516852LL;  // tan(pi/8) = sqrt(2) - 1
+
+constexpr int64_t mulq(int64_t a, int64_t b) {  // operands |.| <= 2^31 + 2^31
+  return shift_round(a * b, kQ);
+}
+
+// sin(r)/r and cos(r) Taylor coefficients in Q1.31: (-1)^k / (2k+1)! and / (2k)!.
+constexpr int64_t kSin[] = {2147483648LL, -357913941LL, 17895697LL, -426088LL, 5918LL, -54LL};
+constexpr int64_t kCos[] = {2147483648LL, -1073741824LL, 89478485LL, -2982616LL, 53261LL,
+                            -592LL, 4LL};
+// atan(u) = u * sum_k (-1)^k u^2k / (2k+1), k = 0..10.
+constexpr int64_t kAtan[] = {2147483648LL, -715827883LL, 429496730LL, -306783378LL,
+                             238609294LL, -195225786LL, 165191050LL, -143165577LL,
+                             126322568LL, -113025455LL, 102261126LL};
+
+int64_t poly_even(const int64_t* c, int n, int64_t x2) {  // sum c_k x2^k, Horner
+  int64_t acc = c[n - 1];
+  for (int k = n - 2; k >= 0; --k) acc = mulq(acc, x2) + c[k];
+  return acc;
+}
+
+}  // namespace
+
+int clz64(uint64_t v) {
+  if (v == 0) return 64;
+  return __builtin_clzll(v);
+}
+
+uint32_t isqrt64(uint64_t n) {
+  if (n == 0) return 0;
+  const int bits = 64 - clz64(n);
+  // 2^ceil(bits/2) >= sqrt(n): Newton decreases monotonically from above.
+  uint64_t x = uint64_t{1} << ((bits + 1) / 2);
+  for (int i = 0; i < 6; ++i) {
+    const uint64_t y = (x + n / x) / 2;
+    if (y >= x) break;
+    x = y;
+  }
+  // One correction each way (the loop above ends within 1 of the floor).
+  if (x > 0xFFFFFFFFULL) x = 0xFFFFFFFFULL;
+  if (x * x > n) --x;
+  if (x < 0xFFFFFFFFULL && (x + 1) * (x + 1) <= n) ++x;
+  return static_cast<uint32_t>(x);
+}
+
+Pos sqrt(Pos x) {
+  if (x.raw <= 0) return Pos{};
+  const uint64_t n = static_cast<uint64_t>(x.raw) << 16;  // sqrt(raw * 2^16) is the Q16 root
+  const uint64_t r = isqrt64(n);
+  // Round to nearest: r + 1 when n - r^2 > r (i.e. n >= (r + 0.5)^2).
+  const uint64_t rounded = (n - r * r > r) ? r + 1 : r;
+  return Pos{static_cast<int32_t>(rounded)};
+}
+
+SinCos sincos(Angle a) {
+  const int64_t theta = int64_t{a.raw} * (int64_t{1} << 32);  // Q3.60, exact
+  // k = round(theta / (pi/2)); |k| <= 6.
+  int64_t k = theta / kHalfPiQ60;
+  int64_t rem = theta - k * kHalfPiQ60;
+  if (rem > kHalfPiQ60 / 2) {
+    ++k;
+    rem -= kHalfPiQ60;
+  } else if (rem < -kHalfPiQ60 / 2) {
+    --k;
+    rem += kHalfPiQ60;
+  }
+  const int64_t r = shift_round(rem, 60 - kQ);  // Q1.31, |r| <= pi/4
+  const int64_t r2 = mulq(r, r);
+  const int64_t s = mulq(r, poly_even(kSin, 6, r2));
+  const int64_t c = poly_even(kCos, 7, r2);
+  const int quadrant = static_cast<int>(((k % 4) + 4) % 4);
+  int64_t sn = s;
+  int64_t cs = c;
+  if (quadrant == 1) {
+    sn = c;
+    cs = -s;
+  } else if (quadrant == 2) {
+    sn = -s;
+    cs = -c;
+  } else if (quadrant == 3) {
+    sn = -c;
+    cs = s;
+  }
+  return {Unit{saturate32(shift_round(sn, kQ - 30))}, Unit{saturate32(shift_round(cs, kQ - 30))}};
+}
+
+Angle atan2(int32_t y, int32_t x) {
+  if (x == 0 && y == 0) return Angle{};
+  int64_t ax = x < 0 ? -int64_t{x} : int64_t{x};
+  int64_t ay = y < 0 ? -int64_t{y} : int64_t{y};
+  const bool swapped = ay > ax;
+  if (swapped) {
+    const int64_t tmp = ax;
+    ax = ay;
+    ay = tmp;
+  }
+  // t = ay / ax in [0, 1], Q1.31, rounded.
+  const int64_t t = (ay * kOne + ax / 2) / ax;
+  int64_t angle = 0;
+  if (t > kTanPi8) {
+    const int64_t u = ((t - kOne) * kOne - (t + kOne) / 2) / (t + kOne);  // in (-0.42, 0]
+    angle = kQuarterPi + mulq(u, poly_even(kAtan, 11, mulq(u, u)));
+  } else {
+    angle = mulq(t, poly_even(kAtan, 11, mulq(t, t)));
+  }
+  if (swapped) angle = kHalfPi - angle;
+  if (x < 0) angle = kPi - angle;
+  if (y < 0) angle = -angle;
+  return Angle{saturate32(shift_round(angle, kQ - 28))};
+}
+
+}  // namespace fh

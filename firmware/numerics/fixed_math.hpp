@@ -1,0 +1,41 @@
+// Square root, sine/cosine and atan2 in integer arithmetic only (no FPU, no tables
+// beyond a few constants, every loop bounded). Error bounds, measured against
+// double over the whole input range by tests/test_fixed_math.cpp:
+//   isqrt64      exact floor(sqrt(n)) for every uint64
+//   sqrt(Pos)    within 0.5 LSB of the exact root (rounded to nearest)
+//   sincos       |error| <= 2 LSB of Q1.30 (1.9e-9) for every Q3.28 angle
+//   atan2        |error| <= 2 LSB of Q3.28 (7.5e-9 rad) for every int32 pair but (0, 0)
+#pragma once
+
+#include <cstdint>
+
+#include "numerics/fixed.hpp"
+
+namespace fh {
+
+// Leading zero bits of a nonzero 64-bit value (63 for 1); 64 for 0.
+int clz64(uint64_t v);
+
+// floor(sqrt(n)), exact. Newton from a power-of-two overestimate: at most
+// 6 iterations plus one correction.
+uint32_t isqrt64(uint64_t n);
+
+// sqrt of a non-negative Q15.16 value, rounded to nearest; negative input
+// gives 0 (callers pass squared norms, which cannot be negative).
+Pos sqrt(Pos x);
+
+struct SinCos {
+  Unit sin;
+  Unit cos;
+};
+
+// sin and cos of an angle in rad (Q3.28): exact reduction by pi/2 in Q3.60,
+// then degree-11/12 polynomials on [-pi/4, pi/4] in Q1.31.
+SinCos sincos(Angle a);
+
+// atan2(y, x) in rad (Q3.28, in [-pi, pi]) for any common scale of x and y;
+// (0, 0) gives 0. Octant reduction, atan(t) = pi/4 + atan((t-1)/(t+1)) above
+// tan(pi/8), degree-21 odd polynomial in Q1.31.
+Angle atan2(int32_t y, int32_t x);
+
+}  // namespace fh
