@@ -25,7 +25,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   endif()
 endif()
 
-add_library(fh_numerics STATIC numerics/fixed_math.cpp)
+add_library(fh_numerics STATIC numerics/fixed_math.cpp numerics/kabsch.cpp)
 target_include_directories(fh_numerics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(fh_numerics PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
@@ -33,7 +33,7 @@ enable_testing()
 find_package(GTest REQUIRED)
 
 add_executable(fh_numerics_test tests/test_fixed.cpp tests/test_fixed_math.cpp
-               tests/no_heap.cpp)
+               tests/test_kabsch.cpp tests/no_heap.cpp)
 target_link_libraries(fh_numerics_test PRIVATE fh_numerics GTest::gtest_main)
 target_compile_options(fh_numerics_test PRIVATE ${FH_WARNINGS})
 include(GoogleTest)
