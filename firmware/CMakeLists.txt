@@ -29,12 +29,21 @@ add_library(fh_numerics STATIC numerics/fixed_math.cpp numerics/kabsch.cpp)
 target_include_directories(fh_numerics PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(fh_numerics PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+add_library(fh_common STATIC common/crc32.cpp)
+target_include_directories(fh_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_options(fh_common PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
+add_library(fh_registration STATIC registration/tunnel_table.cpp)
+target_link_libraries(fh_registration PUBLIC fh_numerics fh_common)
+target_compile_options(fh_registration PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
 enable_testing()
 find_package(GTest REQUIRED)
 
-add_executable(fh_numerics_test tests/test_fixed.cpp tests/test_fixed_math.cpp
-               tests/test_kabsch.cpp tests/no_heap.cpp)
-target_link_libraries(fh_numerics_test PRIVATE fh_numerics GTest::gtest_main)
-target_compile_options(fh_numerics_test PRIVATE ${FH_WARNINGS})
+add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/test_kabsch.cpp
+               tests/test_tunnel_table.cpp tests/no_heap.cpp)
+target_link_libraries(fh_tests PRIVATE fh_registration GTest::gtest_main)
+target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
+target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")
 include(GoogleTest)
-gtest_discover_tests(fh_numerics_test)
+gtest_discover_tests(fh_tests)

@@ -175,3 +175,20 @@ def test_tables_of_the_real_glove_round_trip() -> None:
             assert np.max(np.abs(back.points_mm - tab.points_mm)) <= 2.0**-17
             assert np.max(np.abs(back.curvature_per_mm - tab.curvature_per_mm)) <= 2.0**-31
             np.testing.assert_array_equal(tab.points_mm[::3], glove.tunnel(d).points_mm)
+
+
+def test_firmware_golden_tables_are_current(tmp_path) -> None:
+    """firmware/tests/golden/tables is `fiberhand tables --out ...` of the built-in glove;
+    a change to the glove or the layout must regenerate it (the firmware tests parse it)."""
+    from pathlib import Path
+
+    from fiberhand.cli import write_tables
+
+    golden = Path(__file__).resolve().parents[3] / "firmware" / "tests" / "golden" / "tables"
+    write_tables(load_glove(), tmp_path, 3)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(p.name for p in golden.iterdir())
+    for name in names:
+        assert (tmp_path / name).read_bytes() == (golden / name).read_bytes(), (
+            f"{name} differs: regenerate with `build/venv/bin/fiberhand tables --out "
+            f"firmware/tests/golden/tables`")
