@@ -1,0 +1,87 @@
+#include "registration/curvature.hpp"
+
+#include "numerics/fixed_math.hpp"
+
+namespace fh {
+namespace {
+
+// value = m * 2^e with m in [2^31, 2^32), or m = 0.
+struct Scaled {
+  uint64_t m;
+  int e;
+};
+
+int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
+
+// sqrt(x^2 + y^2 + z^2) for components below 2^62 in magnitude.
+Scaled norm3(int64_t x, int64_t y, int64_t z) {
+  int64_t big = abs64(x);
+  if (abs64(y) > big) big = abs64(y);
+  if (abs64(z) > big) big = abs64(z);
+  if (big == 0) return {0, 0};
+  int k = 0;  // components >> k below 2^31: squares sum below 2^64
+  while ((big >> k) >= (int64_t{1} << 31)) ++k;
+  const uint64_t ux = static_cast<uint64_t>(abs64(x) >> k);
+  const uint64_t uy = static_cast<uint64_t>(abs64(y) >> k);
+  const uint64_t uz = static_cast<uint64_t>(abs64(z) >> k);
+  uint64_t s = ux * ux + uy * uy + uz * uz;
+  int j = 0;  // s << 2j in [2^62, 2^64): the root has 32 bits
+  while (j < 31 && (s >> 62) == 0) {
+    s <<= 2;
+    ++j;
+  }
+  return {isqrt64(s), k - j};
+}
+
+uint64_t top32(uint64_t v, int* e) {  // v = result * 2^(*e), result < 2^32
+  int shift = 0;
+  while ((v >> shift) >= (uint64_t{1} << 32)) ++shift;
+  *e = shift;
+  return v >> shift;
+}
+
+}  // namespace
+
+int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c) {
+  const int64_t u[3] = {int64_t{b.x.raw} - a.x.raw, int64_t{b.y.raw} - a.y.raw,
+                        int64_t{b.z.raw} - a.z.raw};
+  const int64_t v[3] = {int64_t{c.x.raw} - b.x.raw, int64_t{c.y.raw} - b.y.raw,
+                        int64_t{c.z.raw} - b.z.raw};
+  const int64_t w[3] = {u[0] + v[0], u[1] + v[1], u[2] + v[2]};
+  for (int k = 0; k < 3; ++k) {
+    if (abs64(u[k]) > kCurvatureMaxSideRaw || abs64(v[k]) > kCurvatureMaxSideRaw) return -1;
+  }
+  const Scaled cross = norm3(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                             u[0] * v[1] - u[1] * v[0]);
+  const Scaled nu = norm3(u[0], u[1], u[2]);
+  const Scaled nv = norm3(v[0], v[1], v[2]);
+  const Scaled nw = norm3(w[0], w[1], w[2]);
+  if (cross.m == 0 || nu.m == 0 || nv.m == 0 || nw.m == 0) return 0;
+  // den = |u| |v| |w| as a 32-bit mantissa and an exponent.
+  int e1 = 0;
+  const uint64_t uv = top32(nu.m * nv.m, &e1);
+  int e2 = 0;
+  const uint64_t den = top32(uv * nw.m, &e2);
+  const int den_e = nu.e + nv.e + e1 + nw.e + e2;
+  // kappa_raw = 2 |c| / den * 2^46 (raw units: mm * 2^16; result LSB 2^-30 /mm).
+  const uint64_t q = (cross.m << 31) / den;  // ratio * 2^31, q < 2^33
+  int shift = cross.e - den_e + 1 + 46 - 31;  // kappa_raw = q * 2^shift
+  if (shift >= 0) {
+    if (shift >= 32) return INT32_MAX;
+    const uint64_t r = q << shift;  // q < 2^33: no overflow below 2^64
+    return r > static_cast<uint64_t>(INT32_MAX) ? INT32_MAX : static_cast<int32_t>(r);
+  }
+  shift = -shift;
+  if (shift > 62) return 0;
+  const uint64_t r = (q + (uint64_t{1} << (shift - 1))) >> shift;
+  return r > static_cast<uint64_t>(INT32_MAX) ? INT32_MAX : static_cast<int32_t>(r);
+}
+
+void discrete_curvature(const Vec3P* points, int n, int32_t* curvature) {
+  for (int i = 0; i < kMaxCurvaturePoints - 2; ++i) {
+    if (i + 2 >= n) break;
+    curvature[i] = circumcircle_curvature(points[i], points[i + 1], points[i + 2]);
+  }
+}
+
+}  // namespace fh
