@@ -1,0 +1,101 @@
+#include "registration/upsample.hpp"
+
+namespace fh {
+namespace {
+
+constexpr int kExtra = 10;  // fraction bits of the second derivatives beyond the points'
+constexpr int64_t kOneQ30 = int64_t{1} << 30;
+
+int32_t coord(const Vec3P& p, int axis) {
+  return axis == 0 ? p.x.raw : (axis == 1 ? p.y.raw : p.z.raw);
+}
+
+void set_coord(Vec3P* p, int axis, int32_t v) {
+  if (axis == 0) {
+    p->x.raw = v;
+  } else if (axis == 1) {
+    p->y.raw = v;
+  } else {
+    p->z.raw = v;
+  }
+}
+
+int64_t div_round(int64_t num, int64_t den) {  // den > 0; ties away from zero
+  return num >= 0 ? (num + den / 2) / den : -((-num + den / 2) / den);
+}
+
+// Second derivatives M (scaled by 2^kExtra) of one coordinate; d_i = 6 (y_{i-1} - 2 y_i + y_{i+1}).
+void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
+  int64_t d[kMaxSplineKnots];
+  for (int i = 1; i < kMaxSplineKnots - 1; ++i) {
+    if (i >= n - 1) break;
+    d[i] = 6 * (int64_t{coord(p[i - 1], axis)} - 2 * int64_t{coord(p[i], axis)} +
+                coord(p[i + 1], axis)) * (int64_t{1} << kExtra);
+  }
+  mm[1] = div_round(d[1], 6);
+  mm[n - 2] = div_round(d[n - 2], 6);
+  if (n > 4) {
+    // Interior rows i = 2 .. n-3: M_{i-1} + 4 M_i + M_{i+1} = d_i.
+    int64_t cp[kMaxSplineKnots];  // Q1.30 multipliers 1 / (4 - cp[i-1])
+    int64_t dp[kMaxSplineKnots];
+    int64_t prev_c = 0;
+    int64_t prev_d = mm[1];
+    for (int i = 2; i < kMaxSplineKnots - 2; ++i) {
+      if (i > n - 3) break;
+      cp[i] = (kOneQ30 * kOneQ30) / (4 * kOneQ30 - prev_c);
+      int64_t rhs = d[i] - prev_d;
+      if (i == n - 3) rhs -= mm[n - 2];
+      dp[i] = shift_round(rhs * cp[i], 30);
+      prev_c = cp[i];
+      prev_d = dp[i];
+    }
+    mm[n - 3] = dp[n - 3];
+    for (int i = kMaxSplineKnots - 4; i >= 2; --i) {
+      if (i > n - 4) continue;
+      mm[i] = dp[i] - shift_round(cp[i] * mm[i + 1], 30);
+    }
+  }
+  mm[0] = 2 * mm[1] - mm[2];
+  mm[n - 1] = 2 * mm[n - 2] - mm[n - 3];
+}
+
+}  // namespace
+
+UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out) {
+  if (m < 1 || m > kMaxMultiplier) return UpsampleStatus::kBadMultiplier;
+  if (n < 4) return UpsampleStatus::kTooFewPoints;
+  if (n > kMaxSplineKnots) return UpsampleStatus::kTooManyPoints;
+  for (int i = 1; i < kMaxSplineKnots - 1; ++i) {
+    if (i >= n - 1) break;
+    for (int a = 0; a < 3; ++a) {
+      const int64_t sd = int64_t{coord(points[i - 1], a)} - 2 * int64_t{coord(points[i], a)} +
+                         coord(points[i + 1], a);
+      if (sd > kMaxSecondDifferenceRaw || sd < -kMaxSecondDifferenceRaw) {
+        return UpsampleStatus::kOutOfRange;
+      }
+    }
+  }
+  const int64_t m2 = int64_t{m} * m;
+  const int64_t den = 6 * m2 * m * (int64_t{1} << kExtra);
+  for (int a = 0; a < 3; ++a) {
+    int64_t mm[kMaxSplineKnots];
+    second_derivatives(points, n, a, mm);
+    for (int i = 0; i < kMaxSplineKnots - 1; ++i) {
+      if (i >= n - 1) break;
+      const int64_t y0 = coord(points[i], a);
+      const int64_t y1 = coord(points[i + 1], a);
+      set_coord(&out[i * m], a, static_cast<int32_t>(y0));
+      for (int k = 1; k < kMaxMultiplier; ++k) {
+        if (k >= m) break;
+        const int64_t r = m - k;  // S(i + k/m) * 6 m^3 = 6 m^2 ((m-k) y0 + k y1)
+        const int64_t num = 6 * m2 * (r * y0 + k * y1) * (int64_t{1} << kExtra) +
+                            (r * r * r - r * m2) * mm[i] + (int64_t{k} * k * k - k * m2) * mm[i + 1];
+        set_coord(&out[i * m + k], a, saturate32(div_round(num, den)));
+      }
+    }
+    set_coord(&out[(n - 1) * m], a, coord(points[n - 1], a));
+  }
+  return UpsampleStatus::kOk;
+}
+
+}  // namespace fh

@@ -1,0 +1,30 @@
+// Interpolating cubic spline through points parametrised by index (not-a-knot
+// ends, the reference's registration.kernels.upsample), sampled at u = i / m.
+//
+// Uniform knots make the not-a-knot rows solvable in closed form (6 M_1 = d_1,
+// 6 M_{n-2} = d_{n-2}); the interior second derivatives come from a Thomas
+// sweep with Q1.30 multipliers. Second derivatives carry 10 extra fraction
+// bits; each sample is one exact int64 combination of two knots and two
+// second derivatives, rounded once. Every m-th output is the input point.
+#pragma once
+
+#include <cstdint>
+
+#include "numerics/kabsch.hpp"
+
+namespace fh {
+
+constexpr int kMaxSplineKnots = 512;
+constexpr int kMaxMultiplier = 8;
+constexpr int kMaxUpsampled = (kMaxSplineKnots - 1) * kMaxMultiplier + 1;
+// Largest second difference |p[i-1] - 2 p[i] + p[i+1]| accepted (raw): 4 mm,
+// a bend of radius 0.25 mm at 1 mm spacing; beyond it the input is not a fiber.
+constexpr int64_t kMaxSecondDifferenceRaw = int64_t{1} << 18;
+
+enum class UpsampleStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kBadMultiplier,
+                                      kOutOfRange };
+
+// out must hold (n - 1) * m + 1 points.
+[[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out);
+
+}  // namespace fh
