@@ -1,0 +1,62 @@
+// Algorithm 1 in fixed point: one reconstructed fiber registered to a tunnel
+// table (the reference's registration.register_fiber, stage for stage).
+//
+// Upsample x m, circumcircle curvature, sliding curvature misfit over the
+// searched start range (exact integer sums of squared differences; the
+// ordering equals the reference's RMSE ordering), relative minima judged
+// against the samples just outside the range, Kabsch on each candidate,
+// lowest residual wins (ties to the lower index).
+#pragma once
+
+#include <cstdint>
+
+#include "numerics/kabsch.hpp"
+#include "registration/tunnel_table.hpp"
+#include "registration/upsample.hpp"
+
+namespace fh {
+
+constexpr int kMaxFiberPoints = 256;
+constexpr int kMaxFiberUpsampled = (kMaxFiberPoints - 1) * kMaxMultiplier + 1;
+// Candidates scored per frame; more relative minima than this keep the
+// lowest-misfit ones (a fiber in a tunnel shows a handful).
+constexpr int kMaxCandidates = 32;
+
+enum class RegisterStatus : uint8_t {
+  kOk,
+  kTooFewPoints,
+  kTooManyPoints,
+  kEmptyRange,     // window does not overlap the digit's range
+  kFiberTooShort,  // the range needs more upsampled points than the fiber has
+  kBadFiber,       // spline or curvature refused the points (spikes, far apart)
+  kKabschFailed,
+};
+
+const char* to_string(RegisterStatus s);
+
+struct Registration {
+  RegisterStatus status = RegisterStatus::kEmptyRange;
+  int start_index = -1;  // upsampled
+  RigidTransform transform = {};  // p_hub = R p_local + t
+  int64_t ssr_raw2 = 0;  // Kabsch residual, raw^2 (mm^2 * 2^32)
+  int lo = 0, hi = -1;   // searched range
+  int n_candidates = 0;
+};
+
+// Scratch space (about 40 KB at x3), kept by the caller: no heap, no big stack.
+struct RegisterWorkspace {
+  Vec3P up[kMaxFiberUpsampled];
+  int32_t kappa[kMaxFiberUpsampled];
+  uint64_t cost[kMaxFiberUpsampled];
+  Vec3P segment_hub[kKabschMaxPoints];  // the template points
+};
+
+// window_lo/hi: inclusive upsampled window, or -1/-1 for the digit's range.
+[[nodiscard]] Registration register_fiber(const Vec3P* points, int n,
+                                          const TunnelTableView& table, int window_lo,
+                                          int window_hi, RegisterWorkspace* ws);
+
+// p_hub = R p + t for n points (rounded, saturated).
+void apply_transform(const RigidTransform& x, const Vec3P* in, int n, Vec3P* out);
+
+}  // namespace fh
