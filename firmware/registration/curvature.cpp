@@ -42,7 +42,7 @@ uint64_t top32(uint64_t v, int* e) {  // v = result * 2^(*e), result < 2^32
 
 }  // namespace
 
-int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c) {
+int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c, int frac_bits) {
   const int64_t u[3] = {int64_t{b.x.raw} - a.x.raw, int64_t{b.y.raw} - a.y.raw,
                         int64_t{b.z.raw} - a.z.raw};
   const int64_t v[3] = {int64_t{c.x.raw} - b.x.raw, int64_t{c.y.raw} - b.y.raw,
@@ -63,9 +63,9 @@ int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c) {
   int e2 = 0;
   const uint64_t den = top32(uv * nw.m, &e2);
   const int den_e = nu.e + nv.e + e1 + nw.e + e2;
-  // kappa_raw = 2 |c| / den * 2^46 (raw units: mm * 2^16; result LSB 2^-30 /mm).
+  // kappa_raw = 2 |c| / den * 2^(F + 30) (raw units: mm * 2^F; result LSB 2^-30 /mm).
   const uint64_t q = (cross.m << 31) / den;  // ratio * 2^31, q < 2^33
-  int shift = cross.e - den_e + 1 + 46 - 31;  // kappa_raw = q * 2^shift
+  int shift = cross.e - den_e + 1 + frac_bits + 30 - 31;  // kappa_raw = q * 2^shift
   if (shift >= 0) {
     if (shift >= 32) return INT32_MAX;
     const uint64_t r = q << shift;  // q < 2^33: no overflow below 2^64
@@ -77,10 +77,10 @@ int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c) {
   return r > static_cast<uint64_t>(INT32_MAX) ? INT32_MAX : static_cast<int32_t>(r);
 }
 
-void discrete_curvature(const Vec3P* points, int n, int32_t* curvature) {
+void discrete_curvature(const Vec3P* points, int n, int32_t* curvature, int frac_bits) {
   for (int i = 0; i < kMaxCurvaturePoints - 2; ++i) {
     if (i + 2 >= n) break;
-    curvature[i] = circumcircle_curvature(points[i], points[i + 1], points[i + 2]);
+    curvature[i] = circumcircle_curvature(points[i], points[i + 1], points[i + 2], frac_bits);
   }
 }
 

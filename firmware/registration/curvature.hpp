@@ -13,17 +13,19 @@
 
 namespace fh {
 
-// Largest side of a triplet the kernel accepts (raw Q15.16): 2^20 = 16 mm.
+// Largest side of a triplet the kernel accepts (raw): 2^20, 16 mm in Q15.16.
 constexpr int64_t kCurvatureMaxSideRaw = int64_t{1} << 20;
 
 // Curvature (LSB 2^-30 /mm, the tunnel tables' unit) of the circle through
 // a, b, c. 0 for collinear points or a repeated point (as the reference);
 // INT32_MAX saturates radii below 0.5 mm; -1 when a side exceeds
 // kCurvatureMaxSideRaw (not a fiber sampled at 1 mm or finer).
-int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c);
+// frac_bits: the points' format (16 for Q15.16).
+int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c,
+                               int frac_bits = 16);
 
 // curvature[i] for points[i + 1], i = 0 .. n - 3 (n <= kMaxCurvaturePoints).
 constexpr int kMaxCurvaturePoints = 4096;
-void discrete_curvature(const Vec3P* points, int n, int32_t* curvature);
+void discrete_curvature(const Vec3P* points, int n, int32_t* curvature, int frac_bits = 16);
 
 }  // namespace fh

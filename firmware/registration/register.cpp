@@ -91,11 +91,12 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
     out.status = RegisterStatus::kFiberTooShort;
     return out;
   }
-  if (upsample(points, n, m, ws->up) != UpsampleStatus::kOk) {
+  if (upsample(points, n, m, ws->up) != UpsampleStatus::kOk ||
+      upsample(points, n, m, ws->up_fine, kCurvatureFracBits - 16) != UpsampleStatus::kOk) {
     out.status = RegisterStatus::kBadFiber;
     return out;
   }
-  discrete_curvature(ws->up, n_up, ws->kappa);
+  discrete_curvature(ws->up_fine, n_up, ws->kappa, kCurvatureFracBits);
   for (int i = 0; i < kMaxFiberUpsampled - 2; ++i) {
     if (i + 2 >= n_up) break;
     if (ws->kappa[i] < 0) {

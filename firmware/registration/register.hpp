@@ -44,8 +44,13 @@ struct Registration {
 };
 
 // Scratch space (about 40 KB at x3), kept by the caller: no heap, no big stack.
+// Fraction bits of the upsampled fiber the curvature is taken from: Q11.20 keeps
+// the rounding noise of points 1/3 mm apart 16x below Q15.16's.
+constexpr int kCurvatureFracBits = 20;
+
 struct RegisterWorkspace {
-  Vec3P up[kMaxFiberUpsampled];
+  Vec3P up[kMaxFiberUpsampled];       // Q15.16, for the rigid fits
+  Vec3P up_fine[kMaxFiberUpsampled];  // Q11.20, for the curvature
   int32_t kappa[kMaxFiberUpsampled];
   uint64_t cost[kMaxFiberUpsampled];
   Vec3P segment_hub[kKabschMaxPoints];  // the template points

@@ -61,8 +61,10 @@ void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
 
 }  // namespace
 
-UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out) {
-  if (m < 1 || m > kMaxMultiplier) return UpsampleStatus::kBadMultiplier;
+UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra_bits) {
+  if (m < 1 || m > kMaxMultiplier || extra_bits < 0 || extra_bits > 6) {
+    return UpsampleStatus::kBadMultiplier;
+  }
   if (n < 4) return UpsampleStatus::kTooFewPoints;
   if (n > kMaxSplineKnots) return UpsampleStatus::kTooManyPoints;
   for (int i = 1; i < kMaxSplineKnots - 1; ++i) {
@@ -76,7 +78,8 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out) {
     }
   }
   const int64_t m2 = int64_t{m} * m;
-  const int64_t den = 6 * m2 * m * (int64_t{1} << kExtra);
+  const int64_t den = 6 * m2 * m * (int64_t{1} << (kExtra - extra_bits));
+  const int64_t knot_scale = int64_t{1} << extra_bits;
   for (int a = 0; a < 3; ++a) {
     int64_t mm[kMaxSplineKnots];
     second_derivatives(points, n, a, mm);
@@ -84,7 +87,7 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out) {
       if (i >= n - 1) break;
       const int64_t y0 = coord(points[i], a);
       const int64_t y1 = coord(points[i + 1], a);
-      set_coord(&out[i * m], a, static_cast<int32_t>(y0));
+      set_coord(&out[i * m], a, saturate32(y0 * knot_scale));
       for (int k = 1; k < kMaxMultiplier; ++k) {
         if (k >= m) break;
         const int64_t r = m - k;  // S(i + k/m) * 6 m^3 = 6 m^2 ((m-k) y0 + k y1)
@@ -93,7 +96,7 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out) {
         set_coord(&out[i * m + k], a, saturate32(div_round(num, den)));
       }
     }
-    set_coord(&out[(n - 1) * m], a, coord(points[n - 1], a));
+    set_coord(&out[(n - 1) * m], a, saturate32(int64_t{coord(points[n - 1], a)} * knot_scale));
   }
   return UpsampleStatus::kOk;
 }

@@ -24,7 +24,9 @@ constexpr int64_t kMaxSecondDifferenceRaw = int64_t{1} << 18;
 enum class UpsampleStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kBadMultiplier,
                                       kOutOfRange };
 
-// out must hold (n - 1) * m + 1 points.
-[[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out);
+// out must hold (n - 1) * m + 1 points. extra_bits (0..6): the output carries that many
+// more fraction bits than the input (Q15.16 -> Q(15-e).(16+e)); the knots are exact.
+[[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out,
+                                      int extra_bits = 0);
 
 }  // namespace fh
