@@ -34,7 +34,7 @@ target_include_directories(fh_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(fh_common PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 add_library(fh_registration STATIC registration/tunnel_table.cpp registration/curvature.cpp
-            registration/upsample.cpp registration/register.cpp)
+            registration/upsample.cpp registration/register.cpp registration/tracker.cpp)
 target_link_libraries(fh_registration PUBLIC fh_numerics fh_common)
 target_compile_options(fh_registration PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
@@ -43,7 +43,8 @@ find_package(GTest REQUIRED)
 
 add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/test_kabsch.cpp
                tests/test_tunnel_table.cpp tests/test_curvature.cpp tests/test_upsample.cpp
-               tests/test_register.cpp tests/test_register_golden.cpp tests/no_heap.cpp)
+               tests/test_register.cpp tests/test_register_golden.cpp
+               tests/test_tracker.cpp tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_registration GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")
