@@ -1,0 +1,135 @@
+"""Golden vectors for the firmware's stages: inputs and the float reference's answers.
+
+    build/venv/bin/python tools/goldens/make_goldens.py [--out DIR]
+
+Shape (``shape.bin``): each fiber-frame's wavelengths rounded to pm x 2^8
+with the interrogator's valid flags, and `curvature_from_wavelengths` of the
+rounded values. Layout: "FHGS", u16 version 1, u16 records; per record u8
+digit, i32 wavelengths[3][26], u8 valid[3][26], f64 common[26], f64 k1[26],
+f64 k2[26] (NaN where missing), u8 missing[26].
+
+Registration (``registration.bin``):
+Inputs are real reconstructions: a short simulated session (seeded, default
+error sources) is reconstructed by the float reference (`reconstruct_shape`),
+each fiber rounded to Q15.16 mm, and `register_fiber` (full range, nominal
+x3 tables) run on the *rounded* points, so firmware and reference see the
+same bytes. ``DIR/goldens.json`` holds each file's sha256 and record count,
+the provenance and the tolerances the firmware tests apply.
+
+Layout, little-endian: "FHGR", u16 version 1, u16 records; per record u8
+digit, u8 ok, u16 n_points, i32 start_index (upsampled, -1 if failed),
+f64 R[9] (row-major, local -> hub), f64 t[3] mm, f64 ssr_mm2, then
+i32 points[n_points][3] (Q15.16 mm, fiber-local).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import struct
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from fiberhand.glove import DIGITS, load_glove
+from fiberhand.recording import Session
+from fiberhand.registration import build_tunnel_tables, register_fiber
+from fiberhand.shape import reconstruct_shape
+from fiberhand.shape.curvature import curvature_from_wavelengths
+from fiberhand.simulator._synthetic import short_session
+from fiberhand.simulator.sensor import ErrorModel
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_OUT = REPO / "firmware" / "tests" / "golden"
+SECONDS = 1.0  # 60 frames x 5 fibers
+SEED = 17
+Q16 = 65536.0
+WL_Q = 256.0
+#: What the firmware tests demand (firmware/tests/test_*_golden.cpp).
+TOLERANCES = {"start_index_agreement": 0.99, "fiber_mm_when_index_agrees": 0.01,
+              "grating_curvature_per_mm": 2e-9}
+
+
+def _session() -> Session:
+    with tempfile.TemporaryDirectory() as tmp:
+        return short_session(Path(tmp) / "golden.mcap", ErrorModel(), SECONDS, SEED)[1]
+
+
+def shape_records(session: Session) -> list[bytes]:
+    glove = load_glove()
+    out = []
+    for k in np.flatnonzero(session.has_wavelengths):
+        for d in range(len(DIGITS)):
+            valid = session.valid[k, d].T  # (3 cores, 26)
+            wl = np.where(valid, session.wavelengths_pm[k, d].T, glove.fiber.bragg_nominal_pm)
+            q = np.round(wl * WL_Q).astype(np.int32)
+            solved = curvature_from_wavelengths(np.where(valid, q / WL_Q, np.nan), glove.fiber)
+            out.append(struct.pack("<B", d) + q.astype("<i4").tobytes()
+                       + valid.astype(np.uint8).tobytes()
+                       + solved.common_mode_strain.astype("<f8").tobytes()
+                       + solved.k1k2_per_mm[:, 0].astype("<f8").tobytes()
+                       + solved.k1k2_per_mm[:, 1].astype("<f8").tobytes()
+                       + solved.missing.astype(np.uint8).tobytes())
+    return out
+
+
+def records(session: Session) -> list[bytes]:
+    glove = load_glove()
+    tables = build_tunnel_tables(glove, 3)
+    out = []
+    for k in np.flatnonzero(session.has_wavelengths):
+        for d, digit in enumerate(DIGITS):
+            wl = np.where(session.valid[k, d], session.wavelengths_pm[k, d], np.nan)
+            shape = reconstruct_shape(wl.T, glove.fiber)
+            if not shape.ok or shape.points is None:
+                continue
+            raw = np.round(shape.points * Q16).astype(np.int32)
+            result = register_fiber(raw / Q16, tables[digit])
+            ok = result.ok
+            r = result.rotation if ok else np.full((3, 3), np.nan)
+            t = result.translation_mm if ok else np.full(3, np.nan)
+            head = struct.pack("<BBHi", d, int(ok), raw.shape[0],
+                               result.start_index if ok else -1)
+            out.append(head + struct.pack("<13d", *r.reshape(-1), *t, result.ssr_mm2)
+                       + raw.astype("<i4").tobytes())
+    return out
+
+
+def write(out_dir: Path) -> dict[str, object]:
+    session = _session()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files: dict[str, dict[str, object]] = {}
+    for name, magic, recs in (("registration.bin", b"FHGR", records(session)),
+                              ("shape.bin", b"FHGS", shape_records(session))):
+        blob = magic + struct.pack("<HH", 1, len(recs)) + b"".join(recs)
+        (out_dir / name).write_bytes(blob)
+        files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}
+    index: dict[str, object] = {
+        "files": files,
+        "generator": "tools/goldens/make_goldens.py",
+        "source": f"simulator short_session, default error sources, {SECONDS} s, seed {SEED}; "
+                  "shape: wavelengths rounded to pm x 2^8, curvature_from_wavelengths; "
+                  "registration: reconstruct_shape, points rounded to Q15.16, register_fiber "
+                  "x3 full range",
+        "tolerances": TOLERANCES,
+    }
+    (out_dir / "goldens.json").write_text(json.dumps(index, indent=1) + "\n", encoding="utf-8")
+    return index
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = parser.parse_args(argv)
+    index = write(args.out)
+    files = index["files"]
+    assert isinstance(files, dict)
+    for name, info in files.items():
+        print(f"wrote {info['records']} records to {args.out / name}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
