@@ -38,7 +38,7 @@ add_library(fh_registration STATIC registration/tunnel_table.cpp registration/cu
 target_link_libraries(fh_registration PUBLIC fh_numerics fh_common)
 target_compile_options(fh_registration PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
-add_library(fh_shape STATIC shape/grating_curvature.cpp)
+add_library(fh_shape STATIC shape/grating_curvature.cpp shape/bishop.cpp)
 target_link_libraries(fh_shape PUBLIC fh_numerics)
 target_compile_options(fh_shape PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
@@ -48,7 +48,8 @@ find_package(GTest REQUIRED)
 add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/test_kabsch.cpp
                tests/test_tunnel_table.cpp tests/test_curvature.cpp tests/test_upsample.cpp
                tests/test_register.cpp tests/test_register_golden.cpp
-               tests/test_tracker.cpp tests/test_shape_golden.cpp tests/no_heap.cpp)
+               tests/test_tracker.cpp tests/test_shape_golden.cpp
+               tests/test_bishop_golden.cpp tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_registration fh_shape GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")

@@ -8,6 +8,11 @@ rounded values. Layout: "FHGS", u16 version 1, u16 records; per record u8
 digit, i32 wavelengths[3][26], u8 valid[3][26], f64 common[26], f64 k1[26],
 f64 k2[26] (NaN where missing), u8 missing[26].
 
+Bishop integration (``bishop.bin``): each reconstruction's 1 mm curvature
+rounded to 2^-30 /mm and `integrate_bishop` of the rounded values. Layout:
+"FHGB", u16 version 1, u16 records; per record u8 digit, u16 n, i32 k1[n],
+i32 k2[n], f64 points[n][3].
+
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
 error sources) is reconstructed by the float reference (`reconstruct_shape`),
@@ -37,6 +42,7 @@ from fiberhand.glove import DIGITS, load_glove
 from fiberhand.recording import Session
 from fiberhand.registration import build_tunnel_tables, register_fiber
 from fiberhand.shape import reconstruct_shape
+from fiberhand.shape.bishop import integrate_bishop
 from fiberhand.shape.curvature import curvature_from_wavelengths
 from fiberhand.simulator._synthetic import short_session
 from fiberhand.simulator.sensor import ErrorModel
@@ -49,7 +55,7 @@ Q16 = 65536.0
 WL_Q = 256.0
 #: What the firmware tests demand (firmware/tests/test_*_golden.cpp).
 TOLERANCES = {"start_index_agreement": 0.99, "fiber_mm_when_index_agrees": 0.01,
-              "grating_curvature_per_mm": 2e-9}
+              "grating_curvature_per_mm": 2e-9, "bishop_points_mm": 1e-3}
 
 
 def _session() -> Session:
@@ -72,6 +78,22 @@ def shape_records(session: Session) -> list[bytes]:
                        + solved.k1k2_per_mm[:, 0].astype("<f8").tobytes()
                        + solved.k1k2_per_mm[:, 1].astype("<f8").tobytes()
                        + solved.missing.astype(np.uint8).tobytes())
+    return out
+
+
+def bishop_records(session: Session) -> list[bytes]:
+    glove = load_glove()
+    out = []
+    for k in np.flatnonzero(session.has_wavelengths):
+        for d in range(len(DIGITS)):
+            wl = np.where(session.valid[k, d], session.wavelengths_pm[k, d], np.nan)
+            shape = reconstruct_shape(wl.T, glove.fiber)
+            if not shape.ok or shape.curvature_k1k2 is None:
+                continue
+            q = np.round(shape.curvature_k1k2 * 2.0**30).astype(np.int32)
+            points, _ = integrate_bishop(q / 2.0**30, glove.fiber.spacing_mm)
+            out.append(struct.pack("<BH", d, q.shape[0]) + q[:, 0].astype("<i4").tobytes()
+                       + q[:, 1].astype("<i4").tobytes() + points.astype("<f8").tobytes())
     return out
 
 
@@ -102,7 +124,8 @@ def write(out_dir: Path) -> dict[str, object]:
     out_dir.mkdir(parents=True, exist_ok=True)
     files: dict[str, dict[str, object]] = {}
     for name, magic, recs in (("registration.bin", b"FHGR", records(session)),
-                              ("shape.bin", b"FHGS", shape_records(session))):
+                              ("shape.bin", b"FHGS", shape_records(session)),
+                              ("bishop.bin", b"FHGB", bishop_records(session))):
         blob = magic + struct.pack("<HH", 1, len(recs)) + b"".join(recs)
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}

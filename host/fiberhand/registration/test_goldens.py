@@ -66,6 +66,22 @@ def test_regenerated_goldens_agree(tmp_path: Path) -> None:
                                    np.frombuffer(b, "<f8", 78, 1 + 78 * 5), rtol=1e-9, atol=1e-15)
 
 
+def test_regenerated_bishop_goldens_agree(tmp_path: Path) -> None:
+    subprocess.run([sys.executable, str(GENERATOR), "--out", str(tmp_path)], check=True,
+                   capture_output=True)
+    new, old = (d.read_bytes() for d in (tmp_path / "bishop.bin", GOLDEN / "bishop.bin"))
+    assert len(new) == len(old), "regenerate: tools/goldens/make_goldens.py"
+    pos = 8
+    while pos < len(old):
+        n = struct.unpack_from("<H", old, pos + 1)[0]
+        ints = 3 + 8 * n
+        assert new[pos : pos + ints] == old[pos : pos + ints], "regenerate the goldens"
+        np.testing.assert_allclose(np.frombuffer(new, "<f8", 3 * n, pos + ints),
+                                   np.frombuffer(old, "<f8", 3 * n, pos + ints), atol=1e-9)
+        pos += ints + 24 * n
+    assert pos == len(old)
+
+
 def test_generated_fiber_constants_are_current(tmp_path: Path) -> None:
     out = tmp_path / "fiber_constants.hpp"
     subprocess.run([sys.executable, str(CONSTANTS), "--out", str(out)], check=True,

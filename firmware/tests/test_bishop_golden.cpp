@@ -1,0 +1,88 @@
+// Bishop integration against the float reference on the same (rounded)
+// curvature samples: golden vectors from tools/goldens/make_goldens.py.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <string>
+#include <vector>
+
+#include "shape/bishop.hpp"
+#include "tests/no_heap.hpp"
+
+namespace {
+
+template <typename T>
+T get(const uint8_t*& p) {
+  T v;
+  std::memcpy(&v, p, sizeof v);
+  p += sizeof v;
+  return v;
+}
+
+TEST(BishopGolden, PointsAgreeWithTheFloatReference) {
+  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/bishop.bin", std::ios::binary);
+  const std::vector<uint8_t> blob{std::istreambuf_iterator<char>(f),
+                                  std::istreambuf_iterator<char>()};
+  ASSERT_GE(blob.size(), 8U);
+  ASSERT_EQ(std::memcmp(blob.data(), "FHGB", 4), 0);
+  const uint8_t* p = blob.data() + 4;
+  ASSERT_EQ(get<uint16_t>(p), 1);
+  const int n_records = get<uint16_t>(p);
+  double worst = 0.0, worst_tip = 0.0;
+  for (int r = 0; r < n_records; ++r) {
+    (void)get<uint8_t>(p);
+    const int n = get<uint16_t>(p);
+    std::vector<int32_t> k1(static_cast<size_t>(n)), k2(static_cast<size_t>(n));
+    for (int32_t& v : k1) v = get<int32_t>(p);
+    for (int32_t& v : k2) v = get<int32_t>(p);
+    std::vector<double> want(static_cast<size_t>(3 * n));
+    for (double& v : want) v = get<double>(p);
+    std::vector<fh::Vec3P> got(static_cast<size_t>(n));
+    const unsigned long before = fh::test::g_allocations;
+    ASSERT_EQ(fh::integrate_bishop(k1.data(), k2.data(), n, got.data()), fh::BishopStatus::kOk);
+    ASSERT_EQ(fh::test::g_allocations, before);
+    for (int i = 0; i < n; ++i) {
+      const fh::Vec3P& q = got[static_cast<size_t>(i)];
+      const double mine[3] = {q.x.raw / 65536.0, q.y.raw / 65536.0, q.z.raw / 65536.0};
+      double d2 = 0.0;
+      for (int a = 0; a < 3; ++a) {
+        const double e = mine[a] - want[static_cast<size_t>(3 * i + a)];
+        d2 += e * e;
+      }
+      worst = std::fmax(worst, std::sqrt(d2));
+      if (i == n - 1) worst_tip = std::fmax(worst_tip, std::sqrt(d2));
+    }
+  }
+  ASSERT_EQ(static_cast<size_t>(p - blob.data()), blob.size());
+  RecordProperty("records", n_records);
+  RecordProperty("point_max_diff_mm", std::to_string(worst * 1e6) + "e-6");
+  RecordProperty("tip_max_diff_mm", std::to_string(worst_tip * 1e6) + "e-6");
+  EXPECT_LE(worst, 1e-3);
+}
+
+TEST(Bishop, StraightAndCircleAndBadInput) {
+  std::vector<int32_t> zero(251, 0), k(251, 1 << 25);  // kappa = 1/32 /mm
+  std::vector<fh::Vec3P> out(251);
+  ASSERT_EQ(fh::integrate_bishop(zero.data(), zero.data(), 251, out.data()), fh::BishopStatus::kOk);
+  EXPECT_EQ(out[250].x.raw, 250 * 65536);
+  EXPECT_EQ(out[250].y.raw, 0);
+  // A circle of radius 32 mm in the x-y plane: (R sin(s/R), R (1 - cos(s/R))).
+  ASSERT_EQ(fh::integrate_bishop(k.data(), zero.data(), 251, out.data()), fh::BishopStatus::kOk);
+  for (int i = 0; i < 251; i += 25) {
+    const fh::Vec3P& q = out[static_cast<size_t>(i)];
+    EXPECT_NEAR(q.x.raw / 65536.0, 32.0 * std::sin(i / 32.0), 2e-4) << i;
+    EXPECT_NEAR(q.y.raw / 65536.0, 32.0 * (1.0 - std::cos(i / 32.0)), 2e-4) << i;
+    EXPECT_EQ(q.z.raw, 0);
+  }
+  k[7] = (1 << 30) + 1;
+  EXPECT_EQ(fh::integrate_bishop(k.data(), zero.data(), 251, out.data()),
+            fh::BishopStatus::kCurvatureTooLarge);
+  EXPECT_EQ(fh::integrate_bishop(k.data(), zero.data(), 0, out.data()),
+            fh::BishopStatus::kTooFewSamples);
+}
+
+}  // namespace
