@@ -86,3 +86,64 @@ TEST(Bishop, StraightAndCircleAndBadInput) {
 }
 
 }  // namespace
+
+#include "shape/reconstruct.hpp"
+
+namespace {
+
+std::vector<uint8_t> read_golden(const char* name) {
+  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/" + name, std::ios::binary);
+  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+}
+
+// Wavelengths (shape.bin) through the whole firmware shape stage, against the
+// reference's points for the same records (bishop.bin, same order).
+TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
+  const std::vector<uint8_t> shape = read_golden("shape.bin");
+  const std::vector<uint8_t> bishop = read_golden("bishop.bin");
+  const uint8_t* ps = shape.data() + 6;
+  const uint8_t* pb = bishop.data() + 6;
+  const int n_shape = get<uint16_t>(ps);
+  const int n_bishop = get<uint16_t>(pb);
+  ASSERT_EQ(n_shape, n_bishop);  // no reconstruction failed in the golden session
+  auto ws = std::make_unique<fh::ShapeWorkspace>();
+  double worst = 0.0;
+  int needs_fill = 0;
+  for (int r = 0; r < n_shape; ++r) {
+    (void)get<uint8_t>(ps);
+    int32_t wl[fh::gen::kCores][fh::gen::kGratings];
+    bool valid[fh::gen::kCores][fh::gen::kGratings];
+    for (auto& core : wl) {
+      for (int32_t& v : core) v = get<int32_t>(ps);
+    }
+    for (auto& core : valid) {
+      for (bool& v : core) v = get<uint8_t>(ps) != 0;
+    }
+    ps += 3 * fh::gen::kGratings * 8 + fh::gen::kGratings;  // the per-grating answers
+    (void)get<uint8_t>(pb);
+    const int n = get<uint16_t>(pb);
+    pb += 8 * n;  // the rounded curvature
+    std::vector<double> want(static_cast<size_t>(3 * n));
+    for (double& v : want) v = get<double>(pb);
+    std::vector<fh::Vec3P> got(static_cast<size_t>(n));
+    const fh::ShapeStatus st = fh::reconstruct_shape(wl, valid, got.data(), ws.get());
+    if (st == fh::ShapeStatus::kNeedsFill) {
+      ++needs_fill;
+      continue;
+    }
+    ASSERT_EQ(st, fh::ShapeStatus::kOk) << fh::to_string(st);
+    for (int i = 0; i < n; ++i) {
+      const fh::Vec3P& q = got[static_cast<size_t>(i)];
+      const double dx = q.x.raw / 65536.0 - want[static_cast<size_t>(3 * i)];
+      const double dy = q.y.raw / 65536.0 - want[static_cast<size_t>(3 * i + 1)];
+      const double dz = q.z.raw / 65536.0 - want[static_cast<size_t>(3 * i + 2)];
+      worst = std::fmax(worst, std::sqrt(dx * dx + dy * dy + dz * dz));
+    }
+  }
+  RecordProperty("point_max_diff_mm", std::to_string(worst * 1e6) + "e-6");
+  RecordProperty("needs_fill", needs_fill);
+  EXPECT_LE(worst, 1e-3);
+  EXPECT_LT(needs_fill, n_shape / 10);
+}
+
+}  // namespace

@@ -6,7 +6,9 @@ Writes ``firmware/generated/fiber_constants.hpp``: the nominal Bragg
 wavelengths (pm x 256) and, per grating, the 3x3 solve from wavelength
 shifts to [common-mode strain, k1, k2] (the reference's
 `curvature_lsq_matrix` divided by gauge factor x nominal wavelength;
-per pm, LSB 2^-46). A host test regenerates it and fails on a difference.
+per pm, LSB 2^-46), and the not-a-knot spline from the gratings to the 1 mm
+samples (the reference's `interpolation_matrix`, LSB 2^-30). A host test
+regenerates it and fails on a difference.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from fiberhand.glove import load_glove
-from fiberhand.shape.curvature import curvature_lsq_matrix
+from fiberhand.shape.curvature import curvature_lsq_matrix, interpolation_matrix
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO / "firmware" / "generated" / "fiber_constants.hpp"
@@ -40,6 +42,10 @@ def render() -> str:
     solve = p[None, :, :] / (f.strain_gauge_factor * nominal)[:, None, None]  # per pm
     nominal_q = _ints(nominal * 2**WAVELENGTH_FRAC_BITS, "nominal")
     solve_q = _ints(solve * 2**SOLVE_FRAC_BITS, "solve")
+    interp_q = _ints(interpolation_matrix(f) * 2**30, "interpolation")
+    g = f.n_gratings
+    interp_rows = ["    {" + ", ".join(str(v) for v in interp_q[g * i : g * (i + 1)]) + "},"
+                   for i in range(f.n_points)]
     rows = []
     for k in range(f.n_gratings):
         blk = solve_q[9 * k : 9 * k + 9]
@@ -68,6 +74,11 @@ def render() -> str:
         "// [grating][row: common-mode strain, k1 (1/mm), k2 (1/mm)][core], per pm, LSB 2^-46.",
         "constexpr int32_t kSolve[kGratings][3][kCores] = {",
         *rows,
+        "};",
+        "",
+        "// [shape sample][grating]: curvature at 1 mm samples from the grating values, LSB 2^-30.",
+        "constexpr int32_t kInterp[kShapePoints][kGratings] = {",
+        *interp_rows,
         "};",
         "",
         "}  // namespace fh::gen",

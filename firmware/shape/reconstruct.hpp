@@ -1,0 +1,40 @@
+// One fiber's shape from one frame of wavelengths (the reference's
+// shape.reconstruct.reconstruct_shape): per-grating curvature, the reference's
+// missing-grating policy, the compiled-in spline to 1 mm samples, Bishop
+// integration. Filling missing gratings (the reference's spline through the
+// valid ones) is not implemented yet: such frames report kNeedsFill.
+#pragma once
+
+#include <cstdint>
+
+#include "numerics/kabsch.hpp"
+#include "shape/bishop.hpp"
+#include "shape/grating_curvature.hpp"
+
+namespace fh {
+
+constexpr int kMaxConsecutiveMissing = 3;  // as the reference
+
+enum class ShapeStatus : uint8_t {
+  kOk,
+  kTooManyMissing,     // more than a third of the gratings
+  kEndsMissing,        // both distal or both proximal gratings
+  kMissingRun,         // more than kMaxConsecutiveMissing adjacent gratings
+  kNeedsFill,          // some gratings missing: the fill is not implemented yet
+  kCurvatureTooLarge,  // a bend under 1 mm radius
+};
+
+const char* to_string(ShapeStatus s);
+
+struct ShapeWorkspace {
+  GratingCurvature gratings;
+  int32_t k1[gen::kShapePoints];
+  int32_t k2[gen::kShapePoints];
+};
+
+// points: gen::kShapePoints, fiber-local (sample 0 at the origin).
+[[nodiscard]] ShapeStatus reconstruct_shape(
+    const int32_t (&wavelengths)[gen::kCores][gen::kGratings],
+    const bool (&valid)[gen::kCores][gen::kGratings], Vec3P* points, ShapeWorkspace* ws);
+
+}  // namespace fh
