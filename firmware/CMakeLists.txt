@@ -38,7 +38,8 @@ add_library(fh_registration STATIC registration/tunnel_table.cpp registration/cu
 target_link_libraries(fh_registration PUBLIC fh_numerics fh_common)
 target_compile_options(fh_registration PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
-add_library(fh_shape STATIC shape/grating_curvature.cpp shape/bishop.cpp shape/reconstruct.cpp)
+add_library(fh_shape STATIC shape/grating_curvature.cpp shape/bishop.cpp shape/fill.cpp
+            shape/reconstruct.cpp)
 target_link_libraries(fh_shape PUBLIC fh_numerics)
 target_compile_options(fh_shape PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 

@@ -16,6 +16,9 @@ constexpr int kSolveFracBits = 46;
 // Unstrained Bragg wavelength per grating (0 = distal), pm x 2^8.
 constexpr int32_t kNominal[kGratings] = {386816000, 387584000, 388352000, 389120000, 389888000, 390656000, 391424000, 392192000, 392960000, 393728000, 394496000, 395264000, 396032000, 396800000, 397568000, 398336000, 399104000, 399872000, 400640000, 401408000, 402176000, 402944000, 403712000, 404480000, 405248000, 406016000};
 
+// Arc position of each grating from shape sample 0 (proximal), whole mm.
+constexpr int32_t kGratingMm[kGratings] = {250, 240, 230, 220, 210, 200, 190, 180, 170, 160, 150, 140, 130, 120, 110, 100, 90, 80, 70, 60, 50, 40, 30, 20, 10, 0};
+
 // [grating][row: common-mode strain, k1 (1/mm), k2 (1/mm)][core], per pm, LSB 2^-46.
 constexpr int32_t kSolve[kGratings][3][kCores] = {
     {{19902126, 19902126, 19902126}, {-1137264362, 568632181, 568632181}, {0, -984899828, 984899828}},

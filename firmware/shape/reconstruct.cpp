@@ -1,5 +1,7 @@
 #include "shape/reconstruct.hpp"
 
+#include "shape/fill.hpp"
+
 namespace fh {
 
 const char* to_string(ShapeStatus s) {
@@ -8,7 +10,6 @@ const char* to_string(ShapeStatus s) {
     case ShapeStatus::kTooManyMissing: return "more than a third of the gratings missing";
     case ShapeStatus::kEndsMissing: return "both gratings at one end missing";
     case ShapeStatus::kMissingRun: return "more than 3 adjacent gratings missing";
-    case ShapeStatus::kNeedsFill: return "missing gratings (fill not implemented)";
     case ShapeStatus::kCurvatureTooLarge: return "bend tighter than 1 mm radius";
   }
   return "unknown";
@@ -34,7 +35,9 @@ ShapeStatus reconstruct_shape(const int32_t (&wavelengths)[gen::kCores][gen::kGr
     return ShapeStatus::kEndsMissing;
   }
   if (longest > kMaxConsecutiveMissing) return ShapeStatus::kMissingRun;
-  if (count > 0) return ShapeStatus::kNeedsFill;
+  if (count > 0 && !(fill_missing(g.missing, g.k1) && fill_missing(g.missing, g.k2))) {
+    return ShapeStatus::kTooManyMissing;
+  }
   for (int i = 0; i < gen::kShapePoints; ++i) {
     int64_t s1 = 0;
     int64_t s2 = 0;

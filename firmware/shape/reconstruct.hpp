@@ -1,8 +1,8 @@
 // One fiber's shape from one frame of wavelengths (the reference's
 // shape.reconstruct.reconstruct_shape): per-grating curvature, the reference's
-// missing-grating policy, the compiled-in spline to 1 mm samples, Bishop
-// integration. Filling missing gratings (the reference's spline through the
-// valid ones) is not implemented yet: such frames report kNeedsFill.
+// missing-grating policy, missing gratings filled by the spline through the
+// valid ones (shape/fill.hpp), the compiled-in spline to 1 mm samples, Bishop
+// integration.
 #pragma once
 
 #include <cstdint>
@@ -20,7 +20,6 @@ enum class ShapeStatus : uint8_t {
   kTooManyMissing,     // more than a third of the gratings
   kEndsMissing,        // both distal or both proximal gratings
   kMissingRun,         // more than kMaxConsecutiveMissing adjacent gratings
-  kNeedsFill,          // some gratings missing: the fill is not implemented yet
   kCurvatureTooLarge,  // a bend under 1 mm radius
 };
 

@@ -108,7 +108,7 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
   ASSERT_EQ(n_shape, n_bishop);  // no reconstruction failed in the golden session
   auto ws = std::make_unique<fh::ShapeWorkspace>();
   double worst = 0.0;
-  int needs_fill = 0;
+  int filled = 0;
   for (int r = 0; r < n_shape; ++r) {
     (void)get<uint8_t>(ps);
     int32_t wl[fh::gen::kCores][fh::gen::kGratings];
@@ -127,11 +127,10 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
     for (double& v : want) v = get<double>(pb);
     std::vector<fh::Vec3P> got(static_cast<size_t>(n));
     const fh::ShapeStatus st = fh::reconstruct_shape(wl, valid, got.data(), ws.get());
-    if (st == fh::ShapeStatus::kNeedsFill) {
-      ++needs_fill;
-      continue;
-    }
     ASSERT_EQ(st, fh::ShapeStatus::kOk) << fh::to_string(st);
+    bool any_missing = false;
+    for (int k = 0; k < fh::gen::kGratings; ++k) any_missing |= ws->gratings.missing[k];
+    filled += any_missing ? 1 : 0;
     for (int i = 0; i < n; ++i) {
       const fh::Vec3P& q = got[static_cast<size_t>(i)];
       const double dx = q.x.raw / 65536.0 - want[static_cast<size_t>(3 * i)];
@@ -141,9 +140,9 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
     }
   }
   RecordProperty("point_max_diff_mm", std::to_string(worst * 1e6) + "e-6");
-  RecordProperty("needs_fill", needs_fill);
+  RecordProperty("records_with_filled_gratings", filled);
   EXPECT_LE(worst, 1e-3);
-  EXPECT_LT(needs_fill, n_shape / 10);
+  EXPECT_GT(filled, 0);  // the goldens include frames with lost peaks
 }
 
 }  // namespace

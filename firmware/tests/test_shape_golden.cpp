@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <initializer_list>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
@@ -96,6 +97,31 @@ TEST(Shape, OutOfRangeShiftsAreMissing) {
       EXPECT_EQ(got.k1[k], 0);
     }
   }
+}
+
+}  // namespace
+
+#include "shape/fill.hpp"
+
+namespace {
+
+TEST(Fill, ReproducesCubicsAndNeedsFourKnots) {
+  // A not-a-knot spline through samples of a cubic is that cubic.
+  auto cubic = [](double s) { return 2e6 + 3e4 * s - 250.0 * s * s + 0.8 * s * s * s; };
+  bool missing[fh::gen::kGratings] = {};
+  int32_t values[fh::gen::kGratings];
+  for (int k = 0; k < fh::gen::kGratings; ++k) {
+    values[k] = static_cast<int32_t>(std::lround(cubic(fh::gen::kGratingMm[k])));
+  }
+  for (int k : {0, 3, 4, 5, 11, 19, 25}) missing[k] = true;
+  ASSERT_TRUE(fh::fill_missing(missing, values));
+  for (int k : {0, 3, 4, 5, 11, 19, 25}) {
+    EXPECT_NEAR(values[k], cubic(fh::gen::kGratingMm[k]), 2.0) << k;
+  }
+  bool most[fh::gen::kGratings];
+  for (bool& m : most) m = true;
+  most[0] = most[10] = most[20] = false;
+  EXPECT_FALSE(fh::fill_missing(most, values));
 }
 
 }  // namespace

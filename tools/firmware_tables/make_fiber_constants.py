@@ -41,6 +41,9 @@ def render() -> str:
     p = curvature_lsq_matrix(f)  # (3 rows, 3 cores)
     solve = p[None, :, :] / (f.strain_gauge_factor * nominal)[:, None, None]  # per pm
     nominal_q = _ints(nominal * 2**WAVELENGTH_FRAC_BITS, "nominal")
+    grating_mm = f.grating_arclength_mm
+    if not np.array_equal(grating_mm, np.round(grating_mm)):
+        raise SystemExit("grating positions are not whole millimetres; the fill needs them so")
     solve_q = _ints(solve * 2**SOLVE_FRAC_BITS, "solve")
     interp_q = _ints(interpolation_matrix(f) * 2**30, "interpolation")
     g = f.n_gratings
@@ -70,6 +73,10 @@ def render() -> str:
         "// Unstrained Bragg wavelength per grating (0 = distal), pm x 2^8.",
         "constexpr int32_t kNominal[kGratings] = {"
         + ", ".join(str(v) for v in nominal_q) + "};",
+        "",
+        "// Arc position of each grating from shape sample 0 (proximal), whole mm.",
+        "constexpr int32_t kGratingMm[kGratings] = {"
+        + ", ".join(str(int(v)) for v in grating_mm) + "};",
         "",
         "// [grating][row: common-mode strain, k1 (1/mm), k2 (1/mm)][core], per pm, LSB 2^-46.",
         "constexpr int32_t kSolve[kGratings][3][kCores] = {",

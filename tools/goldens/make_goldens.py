@@ -8,8 +8,11 @@ rounded values. Layout: "FHGS", u16 version 1, u16 records; per record u8
 digit, i32 wavelengths[3][26], u8 valid[3][26], f64 common[26], f64 k1[26],
 f64 k2[26] (NaN where missing), u8 missing[26].
 
-Bishop integration (``bishop.bin``): each reconstruction's 1 mm curvature
-rounded to 2^-30 /mm and `integrate_bishop` of the rounded values. Layout:
+Bishop integration (``bishop.bin``), for the same fiber-frames in the same
+order: `reconstruct_shape` of the rounded wavelengths (missing gratings
+filled), its 1 mm curvature rounded to 2^-30 /mm, and `integrate_bishop` of
+the rounded values (so also the reference's points for the whole shape
+stage). Both files end with MASKED_COPIES fiber-frames with peaks removed. Layout:
 "FHGB", u16 version 1, u16 records; per record u8 digit, u16 n, i32 k1[n],
 i32 k2[n], f64 points[n][3].
 
@@ -63,37 +66,60 @@ def _session() -> Session:
         return short_session(Path(tmp) / "golden.mcap", ErrorModel(), SECONDS, SEED)[1]
 
 
+#: Fiber-frames repeated with peaks removed (one core of 1-5 gratings, inside the
+#: reconstruct policy) so the firmware's missing-grating fill is checked too.
+MASKED_COPIES = 40
+
+
+def shape_inputs(session: Session) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(digit, valid (26, 3), wavelengths (26, 3) pm) per fiber-frame, then masked copies."""
+    frames = [(d, session.valid[k, d].copy(), session.wavelengths_pm[k, d].copy())
+              for k in np.flatnonzero(session.has_wavelengths) for d in range(len(DIGITS))]
+    rng = np.random.default_rng(SEED)
+    masked = []
+    for d, valid, wl in frames[:MASKED_COPIES]:
+        v = valid.copy()
+        count = int(rng.integers(1, 6))
+        for g in rng.choice(np.arange(2, 24, 2), size=count, replace=False):  # no runs, ends kept
+            v[g, int(rng.integers(0, 3))] = False
+        masked.append((d, v, wl))
+    return frames + masked
+
+
+def _rounded(valid_gc: np.ndarray, wl_gc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(valid (3, 26), wavelengths (3, 26) as pm x 2^8 integers; nominal where lost)."""
+    valid = valid_gc.T
+    wl = np.where(valid, wl_gc.T, load_glove().fiber.bragg_nominal_pm)
+    return valid, np.round(wl * WL_Q).astype(np.int32)
+
+
 def shape_records(session: Session) -> list[bytes]:
     glove = load_glove()
     out = []
-    for k in np.flatnonzero(session.has_wavelengths):
-        for d in range(len(DIGITS)):
-            valid = session.valid[k, d].T  # (3 cores, 26)
-            wl = np.where(valid, session.wavelengths_pm[k, d].T, glove.fiber.bragg_nominal_pm)
-            q = np.round(wl * WL_Q).astype(np.int32)
-            solved = curvature_from_wavelengths(np.where(valid, q / WL_Q, np.nan), glove.fiber)
-            out.append(struct.pack("<B", d) + q.astype("<i4").tobytes()
-                       + valid.astype(np.uint8).tobytes()
-                       + solved.common_mode_strain.astype("<f8").tobytes()
-                       + solved.k1k2_per_mm[:, 0].astype("<f8").tobytes()
-                       + solved.k1k2_per_mm[:, 1].astype("<f8").tobytes()
-                       + solved.missing.astype(np.uint8).tobytes())
+    for d, valid_gc, wl_gc in shape_inputs(session):
+        valid, q = _rounded(valid_gc, wl_gc)
+        solved = curvature_from_wavelengths(np.where(valid, q / WL_Q, np.nan), glove.fiber)
+        out.append(struct.pack("<B", d) + q.astype("<i4").tobytes()
+                   + valid.astype(np.uint8).tobytes()
+                   + solved.common_mode_strain.astype("<f8").tobytes()
+                   + solved.k1k2_per_mm[:, 0].astype("<f8").tobytes()
+                   + solved.k1k2_per_mm[:, 1].astype("<f8").tobytes()
+                   + solved.missing.astype(np.uint8).tobytes())
     return out
 
 
 def bishop_records(session: Session) -> list[bytes]:
     glove = load_glove()
     out = []
-    for k in np.flatnonzero(session.has_wavelengths):
-        for d in range(len(DIGITS)):
-            wl = np.where(session.valid[k, d], session.wavelengths_pm[k, d], np.nan)
-            shape = reconstruct_shape(wl.T, glove.fiber)
-            if not shape.ok or shape.curvature_k1k2 is None:
-                continue
-            q = np.round(shape.curvature_k1k2 * 2.0**30).astype(np.int32)
-            points, _ = integrate_bishop(q / 2.0**30, glove.fiber.spacing_mm)
-            out.append(struct.pack("<BH", d, q.shape[0]) + q[:, 0].astype("<i4").tobytes()
-                       + q[:, 1].astype("<i4").tobytes() + points.astype("<f8").tobytes())
+    for d, valid_gc, wl_gc in shape_inputs(session):
+        valid, q = _rounded(valid_gc, wl_gc)
+        shape = reconstruct_shape(np.where(valid, q / WL_Q, np.nan), glove.fiber)
+        if not shape.ok or shape.curvature_k1k2 is None:
+            raise SystemExit("a golden fiber-frame failed reconstruction; change SEED")
+        k = np.round(shape.curvature_k1k2 * 2.0**30).astype(np.int32)
+        points, _ = integrate_bishop(k / 2.0**30, glove.fiber.spacing_mm)
+        out.append(struct.pack("<BH", d, k.shape[0]) + k[:, 0].astype("<i4").tobytes()
+                   + k[:, 1].astype("<i4").tobytes() + points.astype("<f8").tobytes())
     return out
 
 
