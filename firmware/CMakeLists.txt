@@ -43,6 +43,10 @@ add_library(fh_shape STATIC shape/grating_curvature.cpp shape/bishop.cpp shape/f
 target_link_libraries(fh_shape PUBLIC fh_numerics)
 target_compile_options(fh_shape PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+add_library(fh_handmodel STATIC handmodel/forward.cpp)
+target_link_libraries(fh_handmodel PUBLIC fh_numerics)
+target_compile_options(fh_handmodel PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
 enable_testing()
 find_package(GTest REQUIRED)
 
@@ -50,8 +54,8 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_tunnel_table.cpp tests/test_curvature.cpp tests/test_upsample.cpp
                tests/test_register.cpp tests/test_register_golden.cpp
                tests/test_tracker.cpp tests/test_shape_golden.cpp
-               tests/test_bishop_golden.cpp tests/no_heap.cpp)
-target_link_libraries(fh_tests PRIVATE fh_registration fh_shape GTest::gtest_main)
+               tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/no_heap.cpp)
+target_link_libraries(fh_tests PRIVATE fh_registration fh_shape fh_handmodel GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")
 include(GoogleTest)

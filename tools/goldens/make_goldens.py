@@ -16,6 +16,13 @@ stage). Both files end with MASKED_COPIES fiber-frames with peaks removed. Layou
 "FHGB", u16 version 1, u16 records; per record u8 digit, u16 n, i32 k1[n],
 i32 k2[n], f64 points[n][3].
 
+Forward kinematics (``fk.bin``): the 205 x 92 mm scaled hand (base, bones in
+Q15.16; thumb rest rotation Q1.30; palm centre, dorsum Q15.16; locator
+fractions Q1.30, heights Q15.16; i32, once) and FK_POSES random poses:
+theta (i32[28]: angles Q3.28 rad, root translation Q15.16 mm) and the
+reference `forward` of the rounded shape and theta: f64 landmarks[21][3],
+f64 locators[14][3]. Magic "FHGK".
+
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
 error sources) is reconstructed by the float reference (`reconstruct_shape`),
@@ -33,6 +40,7 @@ i32 points[n_points][3] (Q15.16 mm, fiber-local).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import struct
@@ -42,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 from fiberhand.glove import DIGITS, load_glove
+from fiberhand.handmodel import LOWER_LIMITS, UPPER_LIMITS, forward, scale_hand
 from fiberhand.recording import Session
 from fiberhand.registration import build_tunnel_tables, register_fiber
 from fiberhand.shape import reconstruct_shape
@@ -69,6 +78,7 @@ def _session() -> Session:
 #: Fiber-frames repeated with peaks removed (one core of 1-5 gratings, inside the
 #: reconstruct policy) so the firmware's missing-grating fill is checked too.
 MASKED_COPIES = 40
+FK_POSES = 200  # random poses over the joint limits, any root
 
 
 def shape_inputs(session: Session) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -123,6 +133,35 @@ def bishop_records(session: Session) -> list[bytes]:
     return out
 
 
+def fk_records() -> tuple[bytes, list[bytes]]:
+    """The hand shape block and per pose: theta (rounded) and the reference FK of it."""
+    shape = scale_hand(205.0, 92.0)
+    rng = np.random.default_rng(SEED)
+
+    def q(values: np.ndarray, bits: int) -> np.ndarray:
+        return np.round(np.asarray(values) * 2.0**bits).astype(np.int32)
+
+    block = b"".join(a.astype("<i4").tobytes() for a in (
+        q(shape.base_mm, 16), q(shape.bone_mm, 16), q(shape.thumb_rest_rotation, 30),
+        q(shape.palm_centre_mm, 16), q(shape.dorsum_mm, 16), q(shape.locator_fraction, 30),
+        q(shape.locator_height_mm, 16)))
+    exact = dataclasses.replace(
+        shape, base_mm=q(shape.base_mm, 16) / 2.0**16, bone_mm=q(shape.bone_mm, 16) / 2.0**16,
+        locator_fraction=q(shape.locator_fraction, 30) / 2.0**30,
+        locator_height_mm=q(shape.locator_height_mm, 16) / 2.0**16)
+    out = []
+    for _ in range(FK_POSES):
+        theta = LOWER_LIMITS + (UPPER_LIMITS - LOWER_LIMITS) * rng.uniform(size=28)
+        theta[0:3] = rng.uniform(-np.pi, np.pi, 3)
+        theta[3:6] = rng.uniform(-300.0, 300.0, 3)
+        raw = np.concatenate([q(theta[0:3], 28), q(theta[3:6], 16), q(theta[6:], 28)])
+        th = np.concatenate([raw[0:3] / 2.0**28, raw[3:6] / 2.0**16, raw[6:] / 2.0**28])
+        pose = forward(exact, th)
+        out.append(raw.astype("<i4").tobytes() + pose.landmarks.astype("<f8").tobytes()
+                   + pose.locators.astype("<f8").tobytes())
+    return block, out
+
+
 def records(session: Session) -> list[bytes]:
     glove = load_glove()
     tables = build_tunnel_tables(glove, 3)
@@ -155,6 +194,10 @@ def write(out_dir: Path) -> dict[str, object]:
         blob = magic + struct.pack("<HH", 1, len(recs)) + b"".join(recs)
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}
+    block, fk = fk_records()
+    blob = b"FHGK" + struct.pack("<HH", 1, len(fk)) + block + b"".join(fk)
+    (out_dir / "fk.bin").write_bytes(blob)
+    files["fk.bin"] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(fk)}
     index: dict[str, object] = {
         "files": files,
         "generator": "tools/goldens/make_goldens.py",

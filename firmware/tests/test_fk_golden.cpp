@@ -1,0 +1,87 @@
+// Fixed-point forward kinematics against the float reference on the same
+// (rounded) shape and poses: golden vectors from tools/goldens/make_goldens.py.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <string>
+#include <vector>
+
+#include "handmodel/forward.hpp"
+#include "tests/no_heap.hpp"
+
+namespace {
+
+template <typename T>
+T get(const uint8_t*& p) {
+  T v;
+  std::memcpy(&v, p, sizeof v);
+  p += sizeof v;
+  return v;
+}
+
+double diff_mm(const fh::Vec3P& a, const double* b) {
+  const double dx = a.x.raw / 65536.0 - b[0], dy = a.y.raw / 65536.0 - b[1],
+               dz = a.z.raw / 65536.0 - b[2];
+  return std::sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+TEST(ForwardGolden, LandmarksAndLocatorsAgreeWithTheFloatReference) {
+  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/fk.bin", std::ios::binary);
+  const std::vector<uint8_t> blob{std::istreambuf_iterator<char>(f),
+                                  std::istreambuf_iterator<char>()};
+  ASSERT_GE(blob.size(), 8U);
+  ASSERT_EQ(std::memcmp(blob.data(), "FHGK", 4), 0);
+  const uint8_t* p = blob.data() + 4;
+  ASSERT_EQ(get<uint16_t>(p), 1);
+  const int n = get<uint16_t>(p);
+  fh::HandShapeQ shape{};
+  for (auto& b : shape.base) {
+    b.x.raw = get<int32_t>(p);
+    b.y.raw = get<int32_t>(p);
+    b.z.raw = get<int32_t>(p);
+  }
+  for (auto& d : shape.bone) {
+    for (fh::Pos& b : d) b.raw = get<int32_t>(p);
+  }
+  for (auto& row : shape.thumb_rest) {
+    for (fh::Unit& e : row) e.raw = get<int32_t>(p);
+  }
+  shape.palm_centre = {fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}};
+  shape.dorsum = {fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}};
+  for (fh::Unit& e : shape.locator_fraction) e.raw = get<int32_t>(p);
+  for (fh::Pos& e : shape.locator_height) e.raw = get<int32_t>(p);
+  double worst_landmark = 0.0, worst_locator = 0.0;
+  fh::HandPoseQ pose{};
+  for (int r = 0; r < n; ++r) {
+    int32_t theta[fh::kParameters];
+    for (int32_t& v : theta) v = get<int32_t>(p);
+    double lm[fh::kLandmarks][3], loc[fh::kLocators][3];
+    for (auto& row : lm) {
+      for (double& v : row) v = get<double>(p);
+    }
+    for (auto& row : loc) {
+      for (double& v : row) v = get<double>(p);
+    }
+    const unsigned long before = fh::test::g_allocations;
+    fh::forward(shape, theta, &pose);
+    ASSERT_EQ(fh::test::g_allocations, before);
+    for (int i = 0; i < fh::kLandmarks; ++i) {
+      worst_landmark = std::fmax(worst_landmark, diff_mm(pose.landmarks[i], lm[i]));
+    }
+    for (int i = 0; i < fh::kLocators; ++i) {
+      worst_locator = std::fmax(worst_locator, diff_mm(pose.locators[i], loc[i]));
+    }
+  }
+  ASSERT_EQ(static_cast<size_t>(p - blob.data()), blob.size());
+  RecordProperty("poses", n);
+  RecordProperty("landmark_max_diff_mm", std::to_string(worst_landmark * 1e6) + "e-6");
+  RecordProperty("locator_max_diff_mm", std::to_string(worst_locator * 1e6) + "e-6");
+  EXPECT_LE(worst_landmark, 1e-3);
+  EXPECT_LE(worst_locator, 1e-3);
+}
+
+}  // namespace
