@@ -7,7 +7,7 @@ VENV := build/venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all demo test test-host test-firmware lint setup clean help
+.PHONY: all demo test test-host test-firmware lint bench setup clean help
 
 all: test
 
@@ -16,6 +16,7 @@ help:
 	@echo "make test   - install what is needed and run every test suite and check"
 	@echo "              (host pytest, firmware ctest, ruff, mypy)"
 	@echo "make setup  - only create build/venv with the host package"
+	@echo "make bench  - time the firmware's x86 stages beside the float reference"
 	@echo "make clean  - remove build/"
 
 setup: $(STAMP)
@@ -62,6 +63,10 @@ test-firmware:
 	cmake -S firmware -B $(FW_BUILD) -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(FW_BUILD) -j2
 	ctest --test-dir $(FW_BUILD) --output-on-failure
+
+# Benchmarks (tools/bench/bench.py): firmware x86 vs the float reference, side by side.
+bench: $(STAMP) test-firmware
+	$(PY) tools/bench/bench.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check --config host/pyproject.toml host tools

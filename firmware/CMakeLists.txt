@@ -47,6 +47,11 @@ add_library(fh_handmodel STATIC handmodel/forward.cpp)
 target_link_libraries(fh_handmodel PUBLIC fh_numerics)
 target_compile_options(fh_handmodel PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+# Benchmark program (make bench, tools/bench/bench.py); not a test.
+add_executable(fh_bench bench/bench_stages.cpp)
+target_link_libraries(fh_bench PRIVATE fh_registration fh_shape)
+target_compile_options(fh_bench PRIVATE ${FH_WARNINGS})
+
 enable_testing()
 find_package(GTest REQUIRED)
 
