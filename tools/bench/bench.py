@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from fiberhand.glove import DIGITS, load_glove
 from fiberhand.registration import build_tunnel_tables, register_fiber
 from fiberhand.shape import reconstruct_shape
