@@ -91,22 +91,36 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
     out.status = RegisterStatus::kFiberTooShort;
     return out;
   }
-  if (upsample(points, n, m, ws->up) != UpsampleStatus::kOk ||
-      upsample(points, n, m, ws->up_fine, kCurvatureFracBits - 16) != UpsampleStatus::kOk) {
+  // Upsampled points the placements in [ext_lo, ext_hi] use: ext_lo .. ext_hi + nt - 1.
+  const int ext_lo = lo > 0 ? lo - 1 : 0;
+  const int ext_hi = hi + 1 < n_up - nt ? hi + 1 : n_up - nt;
+  const int used_end = ext_hi + nt;  // exclusive, <= n_up
+  if (upsample(points, n, m, ws->up_fine, kCurvatureFracBits - 16, ext_lo, used_end - 1) !=
+      UpsampleStatus::kOk) {
     out.status = RegisterStatus::kBadFiber;
     return out;
   }
-  discrete_curvature(ws->up_fine, n_up, ws->kappa, kCurvatureFracBits);
+  // The Q15.16 copy for the rigid fits, rounded from the fine one (knots stay exact).
+  for (int i = 0; i < kMaxFiberUpsampled; ++i) {
+    if (i >= used_end) break;
+    if (i < ext_lo) continue;
+    const Vec3P& f = ws->up_fine[i];
+    ws->up[i] = {Pos{static_cast<int32_t>(shift_round(f.x.raw, kCurvatureFracBits - 16))},
+                 Pos{static_cast<int32_t>(shift_round(f.y.raw, kCurvatureFracBits - 16))},
+                 Pos{static_cast<int32_t>(shift_round(f.z.raw, kCurvatureFracBits - 16))}};
+  }
+  // Misfit over [ext_lo, ext_hi] (the range plus one sample each side where the fiber
+  // has it), reading only curvatures ext_lo .. ext_hi + nt - 3.
+  const int k_end = ext_hi + nt - 2;  // exclusive; <= n_up - 2
+  discrete_curvature(ws->up_fine + ext_lo, k_end - ext_lo + 2, ws->kappa + ext_lo,
+                     kCurvatureFracBits);
   for (int i = 0; i < kMaxFiberUpsampled - 2; ++i) {
-    if (i + 2 >= n_up) break;
-    if (ws->kappa[i] < 0) {
+    if (i + ext_lo >= k_end) break;
+    if (ws->kappa[ext_lo + i] < 0) {
       out.status = RegisterStatus::kBadFiber;
       return out;
     }
   }
-  // Misfit over [ext_lo, ext_hi]: the range plus one sample each side where the fiber has it.
-  const int ext_lo = lo > 0 ? lo - 1 : 0;
-  const int ext_hi = hi + 1 < n_up - nt ? hi + 1 : n_up - nt;
   for (int j = ext_lo; j <= ext_hi && j < kMaxFiberUpsampled; ++j) {
     ws->cost[j] = misfit(ws->kappa, table, j);
   }

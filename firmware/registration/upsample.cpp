@@ -61,7 +61,8 @@ void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
 
 }  // namespace
 
-UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra_bits) {
+UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra_bits,
+                        int first, int last) {
   if (m < 1 || m > kMaxMultiplier || extra_bits < 0 || extra_bits > 6) {
     return UpsampleStatus::kBadMultiplier;
   }
@@ -85,6 +86,7 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra
     second_derivatives(points, n, a, mm);
     for (int i = 0; i < kMaxSplineKnots - 1; ++i) {
       if (i >= n - 1) break;
+      if (first >= 0 && ((i + 1) * m < first || i * m > last)) continue;  // outside the range
       const int64_t y0 = coord(points[i], a);
       const int64_t y1 = coord(points[i + 1], a);
       set_coord(&out[i * m], a, saturate32(y0 * knot_scale));

@@ -26,7 +26,9 @@ enum class UpsampleStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kBadMu
 
 // out must hold (n - 1) * m + 1 points. extra_bits (0..6): the output carries that many
 // more fraction bits than the input (Q15.16 -> Q(15-e).(16+e)); the knots are exact.
+// first/last (inclusive, upsampled indices): evaluate only the samples of the
+// knot intervals that touch that range (-1/-1: all); others are left as they are.
 [[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out,
-                                      int extra_bits = 0);
+                                      int extra_bits = 0, int first = -1, int last = -1);
 
 }  // namespace fh
