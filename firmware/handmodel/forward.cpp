@@ -67,14 +67,28 @@ constexpr int kLocatorSegment[kLocators] = {2, 2, 2, 2, 2, 1, 1, 1, 1, 1, 0, 0, 
 
 }  // namespace
 
+void set_axis(HandPoseQ* out, int param, const Mat& r, int column, const Vec3P& origin) {
+  for (int a = 0; a < 3; ++a) out->joint_axis[param][a] = Unit{saturate32(r[a][column])};
+  out->joint_origin[param] = origin;
+}
+
 void forward(const HandShapeQ& shape, const int32_t (&theta)[kParameters], HandPoseQ* out) {
   const int64_t t[3] = {theta[3], theta[4], theta[5]};
-  Mat palm = {{int64_t{1} << 30, 0, 0}, {0, int64_t{1} << 30, 0}, {0, 0, int64_t{1} << 30}};
+  const Vec3P root = to_vec(t);
+  const int64_t one = int64_t{1} << 30;
+  Mat palm = {{one, 0, 0}, {0, one, 0}, {0, 0, one}};
+  set_axis(out, 0, palm, 0, root);  // rx about the world x axis
   then_rot(palm, 0, theta[0]);
+  set_axis(out, 1, palm, 1, root);
   then_rot(palm, 1, theta[1]);
+  set_axis(out, 2, palm, 2, root);
   then_rot(palm, 2, theta[2]);
+  set_axis(out, kWristFlex, palm, 1, root);
   then_rot(palm, 1, theta[kWristFlex]);
+  set_axis(out, kWristDev, palm, 2, root);
   then_rot(palm, 2, theta[kWristDev]);
+  const Mat identity = {{one, 0, 0}, {0, one, 0}, {0, 0, one}};
+  for (int a = 0; a < 3; ++a) set_axis(out, 3 + a, identity, a, Vec3P{});
   store(palm, out->palm);
   int64_t chain[5][4][3];
   for (int d = 0; d < 5; ++d) {
@@ -95,10 +109,16 @@ void forward(const HandShapeQ& shape, const int32_t (&theta)[kParameters], HandP
     const int64_t base[3] = {shape.base[d].x.raw, shape.base[d].y.raw, shape.base[d].z.raw};
     add_rotated(palm, base, o);
     for (int a = 0; a < 3; ++a) chain[d][0][a] = o[a];
+    const int first = kDigitParameterStart + 4 * d;
+    set_axis(out, first, r, 1, to_vec(o));
     then_rot(r, 1, q[0]);  // flexion
+    set_axis(out, first + 1, r, 2, to_vec(o));
     then_rot(r, 2, q[1]);  // abduction
     for (int k = 0; k < 3; ++k) {
-      if (k > 0) then_rot(r, 1, q[k + 1]);
+      if (k > 0) {
+        set_axis(out, first + 1 + k, r, 1, to_vec(o));
+        then_rot(r, 1, q[k + 1]);
+      }
       store(r, out->segment_rotation[d][k]);
       out->segment_origin[d][k] = to_vec(o);
       const int64_t along[3] = {shape.bone[d][k].raw, 0, 0};

@@ -38,6 +38,10 @@ struct HandPoseQ {
   Unit segment_rotation[5][3][3][3];
   Vec3P segment_origin[5][3];
   Vec3P tips[5];
+  // Per parameter the world axis and a point on it (translations: unit axes,
+  // origin 0): column i of a point Jacobian is axis_i x (p - origin_i).
+  Unit joint_axis[kParameters][3];
+  Vec3P joint_origin[kParameters];
 };
 
 void forward(const HandShapeQ& shape, const int32_t (&theta)[kParameters], HandPoseQ* out);

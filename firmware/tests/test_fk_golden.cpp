@@ -54,7 +54,7 @@ TEST(ForwardGolden, LandmarksAndLocatorsAgreeWithTheFloatReference) {
   shape.dorsum = {fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}};
   for (fh::Unit& e : shape.locator_fraction) e.raw = get<int32_t>(p);
   for (fh::Pos& e : shape.locator_height) e.raw = get<int32_t>(p);
-  double worst_landmark = 0.0, worst_locator = 0.0;
+  double worst_landmark = 0.0, worst_locator = 0.0, worst_axis = 0.0, worst_origin = 0.0;
   fh::HandPoseQ pose{};
   for (int r = 0; r < n; ++r) {
     int32_t theta[fh::kParameters];
@@ -66,6 +66,13 @@ TEST(ForwardGolden, LandmarksAndLocatorsAgreeWithTheFloatReference) {
     for (auto& row : loc) {
       for (double& v : row) v = get<double>(p);
     }
+    double axes[fh::kParameters][3], origins[fh::kParameters][3];
+    for (auto& row : axes) {
+      for (double& v : row) v = get<double>(p);
+    }
+    for (auto& row : origins) {
+      for (double& v : row) v = get<double>(p);
+    }
     const unsigned long before = fh::test::g_allocations;
     fh::forward(shape, theta, &pose);
     ASSERT_EQ(fh::test::g_allocations, before);
@@ -75,13 +82,24 @@ TEST(ForwardGolden, LandmarksAndLocatorsAgreeWithTheFloatReference) {
     for (int i = 0; i < fh::kLocators; ++i) {
       worst_locator = std::fmax(worst_locator, diff_mm(pose.locators[i], loc[i]));
     }
+    for (int i = 0; i < fh::kParameters; ++i) {
+      worst_origin = std::fmax(worst_origin, diff_mm(pose.joint_origin[i], origins[i]));
+      for (int a = 0; a < 3; ++a) {
+        worst_axis = std::fmax(worst_axis, std::fabs(pose.joint_axis[i][a].raw / 1073741824.0 -
+                                                     axes[i][a]));
+      }
+    }
   }
   ASSERT_EQ(static_cast<size_t>(p - blob.data()), blob.size());
   RecordProperty("poses", n);
   RecordProperty("landmark_max_diff_mm", std::to_string(worst_landmark * 1e6) + "e-6");
   RecordProperty("locator_max_diff_mm", std::to_string(worst_locator * 1e6) + "e-6");
+  RecordProperty("joint_axis_max_diff", std::to_string(worst_axis * 1e9) + "e-9");
+  RecordProperty("joint_origin_max_diff_mm", std::to_string(worst_origin * 1e6) + "e-6");
   EXPECT_LE(worst_landmark, 1e-3);
   EXPECT_LE(worst_locator, 1e-3);
+  EXPECT_LE(worst_axis, 1e-7);
+  EXPECT_LE(worst_origin, 1e-3);
 }
 
 }  // namespace

@@ -21,7 +21,8 @@ Q15.16; thumb rest rotation Q1.30; palm centre, dorsum Q15.16; locator
 fractions Q1.30, heights Q15.16; i32, once) and FK_POSES random poses:
 theta (i32[28]: angles Q3.28 rad, root translation Q15.16 mm) and the
 reference `forward` of the rounded shape and theta: f64 landmarks[21][3],
-f64 locators[14][3]. Magic "FHGK".
+f64 locators[14][3], f64 joint_axes[28][3], f64 joint_origins[28][3] (the
+Jacobians' revolute axes and points). Magic "FHGK".
 
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
@@ -151,14 +152,18 @@ def fk_records() -> tuple[bytes, list[bytes]]:
         locator_height_mm=q(shape.locator_height_mm, 16) / 2.0**16)
     out = []
     for _ in range(FK_POSES):
-        theta = LOWER_LIMITS + (UPPER_LIMITS - LOWER_LIMITS) * rng.uniform(size=28)
+        theta = np.zeros(28)
+        lo, hi = LOWER_LIMITS[6:], UPPER_LIMITS[6:]  # the root has no limits
+        theta[6:] = lo + (hi - lo) * rng.uniform(size=22)
         theta[0:3] = rng.uniform(-np.pi, np.pi, 3)
         theta[3:6] = rng.uniform(-300.0, 300.0, 3)
         raw = np.concatenate([q(theta[0:3], 28), q(theta[3:6], 16), q(theta[6:], 28)])
         th = np.concatenate([raw[0:3] / 2.0**28, raw[3:6] / 2.0**16, raw[6:] / 2.0**28])
         pose = forward(exact, th)
         out.append(raw.astype("<i4").tobytes() + pose.landmarks.astype("<f8").tobytes()
-                   + pose.locators.astype("<f8").tobytes())
+                   + pose.locators.astype("<f8").tobytes()
+                   + pose.joint_axes.astype("<f8").tobytes()
+                   + pose.joint_origins.astype("<f8").tobytes())
     return block, out
 
 
