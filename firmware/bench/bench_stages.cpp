@@ -4,30 +4,17 @@
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
-#include <cstring>
-#include <fstream>
-#include <iterator>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "registration/register.hpp"
 #include "shape/reconstruct.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
-std::vector<uint8_t> read(const std::string& dir, const std::string& name) {
-  std::ifstream f(dir + "/" + name, std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
-}
-
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);
-  p += sizeof v;
-  return v;
-}
+using fh::test::get;
 
 struct ShapeInput {
   int32_t wl[fh::gen::kCores][fh::gen::kGratings];
@@ -45,8 +32,8 @@ struct FiberInput {
 int main(int argc, char** argv) {
   const std::string dir = argc > 1 ? argv[1] : "firmware/tests/golden";
   const int repeats = argc > 2 ? std::atoi(argv[2]) : 20;
-  const std::vector<uint8_t> shape_blob = read(dir, "shape.bin");
-  const std::vector<uint8_t> reg_blob = read(dir, "registration.bin");
+  const std::vector<uint8_t> shape_blob = fh::test::read_file(dir + "/shape.bin");
+  const std::vector<uint8_t> reg_blob = fh::test::read_file(dir + "/registration.bin");
   if (shape_blob.size() < 8 || reg_blob.size() < 8) {
     std::fprintf(stderr, "bench: golden files missing in %s\n", dir.c_str());
     return 2;
@@ -88,7 +75,7 @@ int main(int argc, char** argv) {
   std::vector<uint8_t> table_bytes[5];
   fh::TunnelTableView tables[5];
   for (int d = 0; d < 5; ++d) {
-    table_bytes[d] = read(dir, std::string("tables/") + names[d] + ".fhtt");
+    table_bytes[d] = fh::test::read_file(dir + "/tables/" + names[d] + ".fhtt");
     if (fh::parse_tunnel_table(table_bytes[d].data(), table_bytes[d].size(), &tables[d]) !=
         fh::TableStatus::kOk) {
       std::fprintf(stderr, "bench: bad table %s\n", names[d]);

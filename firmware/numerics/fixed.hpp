@@ -31,6 +31,13 @@ constexpr int64_t shift_round(int64_t v, int s) {
   return -static_cast<int64_t>((mag + half) >> s);
 }
 
+constexpr int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
+
+// num / den rounded to nearest, ties away from zero; den > 0.
+constexpr int64_t div_round(int64_t num, int64_t den) {
+  return num >= 0 ? (num + den / 2) / den : -((-num + den / 2) / den);
+}
+
 template <int F>
 struct Q {
   static_assert(F >= 0 && F <= 31, "Q format needs 0..31 fraction bits");

@@ -5,22 +5,14 @@
 namespace fh {
 namespace {
 
-int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
-
 // Rounded mean of n int32 values (exact int64 sum).
 int32_t mean(const Vec3P* pts, int n, int axis) {
   int64_t sum = 0;
   for (int i = 0; i < kKabschMaxPoints; ++i) {
     if (i >= n) break;
-    const Pos& c = axis == 0 ? pts[i].x : (axis == 1 ? pts[i].y : pts[i].z);
-    sum += c.raw;
+    sum += component(pts[i], axis);
   }
-  const int64_t half = n / 2;
-  return static_cast<int32_t>(sum >= 0 ? (sum + half) / n : -((-sum + half) / n));
-}
-
-int32_t coord(const Vec3P& p, int axis) {
-  return axis == 0 ? p.x.raw : (axis == 1 ? p.y.raw : p.z.raw);
+  return static_cast<int32_t>(div_round(sum, n));
 }
 
 // Rotate rows/columns p, q of the symmetric 4x4 a and columns of v by the
@@ -79,8 +71,8 @@ KabschStatus kabsch(const Vec3P* source, const Vec3P* target, int n, RigidTransf
     int64_t dp[3];
     int64_t dq[3];
     for (int a = 0; a < 3; ++a) {
-      dp[a] = int64_t{coord(source[i], a)} - cs[a];
-      dq[a] = int64_t{coord(target[i], a)} - ct[a];
+      dp[a] = int64_t{component(source[i], a)} - cs[a];
+      dq[a] = int64_t{component(target[i], a)} - ct[a];
       if (abs64(dp[a]) >= kKabschMaxSpreadRaw || abs64(dq[a]) >= kKabschMaxSpreadRaw) {
         return KabschStatus::kOutOfRange;
       }

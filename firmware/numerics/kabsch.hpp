@@ -26,6 +26,14 @@ struct Vec3P {
   Pos x, y, z;
 };
 
+// Raw coordinate `axis` (0 x, 1 y, 2 z) of a point, and setting it.
+inline int32_t component(const Vec3P& p, int axis) {
+  return axis == 0 ? p.x.raw : (axis == 1 ? p.y.raw : p.z.raw);
+}
+inline void set_component(Vec3P* p, int axis, int32_t v) {
+  (axis == 0 ? p->x : (axis == 1 ? p->y : p->z)).raw = v;
+}
+
 enum class KabschStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kOutOfRange, kDegenerate };
 
 struct RigidTransform {

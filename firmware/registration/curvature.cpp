@@ -11,8 +11,6 @@ struct Scaled {
   int e;
 };
 
-int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
-
 // sqrt(x^2 + y^2 + z^2) for components below 2^62 in magnitude.
 Scaled norm3(int64_t x, int64_t y, int64_t z) {
   int64_t big = abs64(x);

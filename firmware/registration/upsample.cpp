@@ -6,31 +6,13 @@ namespace {
 constexpr int kExtra = 10;  // fraction bits of the second derivatives beyond the points'
 constexpr int64_t kOneQ30 = int64_t{1} << 30;
 
-int32_t coord(const Vec3P& p, int axis) {
-  return axis == 0 ? p.x.raw : (axis == 1 ? p.y.raw : p.z.raw);
-}
-
-void set_coord(Vec3P* p, int axis, int32_t v) {
-  if (axis == 0) {
-    p->x.raw = v;
-  } else if (axis == 1) {
-    p->y.raw = v;
-  } else {
-    p->z.raw = v;
-  }
-}
-
-int64_t div_round(int64_t num, int64_t den) {  // den > 0; ties away from zero
-  return num >= 0 ? (num + den / 2) / den : -((-num + den / 2) / den);
-}
-
 // Second derivatives M (scaled by 2^kExtra) of one coordinate; d_i = 6 (y_{i-1} - 2 y_i + y_{i+1}).
 void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
   int64_t d[kMaxSplineKnots];
   for (int i = 1; i < kMaxSplineKnots - 1; ++i) {
     if (i >= n - 1) break;
-    d[i] = 6 * (int64_t{coord(p[i - 1], axis)} - 2 * int64_t{coord(p[i], axis)} +
-                coord(p[i + 1], axis)) * (int64_t{1} << kExtra);
+    d[i] = 6 * (int64_t{component(p[i - 1], axis)} - 2 * int64_t{component(p[i], axis)} +
+                component(p[i + 1], axis)) * (int64_t{1} << kExtra);
   }
   mm[1] = div_round(d[1], 6);
   mm[n - 2] = div_round(d[n - 2], 6);
@@ -71,8 +53,8 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra
   for (int i = 1; i < kMaxSplineKnots - 1; ++i) {
     if (i >= n - 1) break;
     for (int a = 0; a < 3; ++a) {
-      const int64_t sd = int64_t{coord(points[i - 1], a)} - 2 * int64_t{coord(points[i], a)} +
-                         coord(points[i + 1], a);
+      const int64_t sd = int64_t{component(points[i - 1], a)} - 2 * int64_t{component(points[i], a)} +
+                         component(points[i + 1], a);
       if (sd > kMaxSecondDifferenceRaw || sd < -kMaxSecondDifferenceRaw) {
         return UpsampleStatus::kOutOfRange;
       }
@@ -87,18 +69,18 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra
     for (int i = 0; i < kMaxSplineKnots - 1; ++i) {
       if (i >= n - 1) break;
       if (first >= 0 && ((i + 1) * m < first || i * m > last)) continue;  // outside the range
-      const int64_t y0 = coord(points[i], a);
-      const int64_t y1 = coord(points[i + 1], a);
-      set_coord(&out[i * m], a, saturate32(y0 * knot_scale));
+      const int64_t y0 = component(points[i], a);
+      const int64_t y1 = component(points[i + 1], a);
+      set_component(&out[i * m], a, saturate32(y0 * knot_scale));
       for (int k = 1; k < kMaxMultiplier; ++k) {
         if (k >= m) break;
         const int64_t r = m - k;  // S(i + k/m) * 6 m^3 = 6 m^2 ((m-k) y0 + k y1)
         const int64_t num = 6 * m2 * (r * y0 + k * y1) * (int64_t{1} << kExtra) +
                             (r * r * r - r * m2) * mm[i] + (int64_t{k} * k * k - k * m2) * mm[i + 1];
-        set_coord(&out[i * m + k], a, saturate32(div_round(num, den)));
+        set_component(&out[i * m + k], a, saturate32(div_round(num, den)));
       }
     }
-    set_coord(&out[(n - 1) * m], a, saturate32(int64_t{coord(points[n - 1], a)} * knot_scale));
+    set_component(&out[(n - 1) * m], a, saturate32(int64_t{component(points[n - 1], a)} * knot_scale));
   }
   return UpsampleStatus::kOk;
 }

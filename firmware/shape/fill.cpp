@@ -11,10 +11,6 @@ namespace {
 constexpr int kExtra = 8;
 constexpr int kCpBits = 20;
 
-int64_t div_round(int64_t num, int64_t den) {  // den > 0
-  return num >= 0 ? (num + den / 2) / den : -((-num + den / 2) / den);
-}
-
 // num * 2^16 / den rounded, for den > 0 with 16 fraction bits (no 2^16 overflow of num).
 int64_t muldiv16(int64_t num, int64_t den) {
   const int64_t q = num / den;

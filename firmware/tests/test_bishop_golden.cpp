@@ -5,28 +5,22 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
-#include <iterator>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "shape/bishop.hpp"
+#include "shape/reconstruct.hpp"
+#include "tests/golden_io.hpp"
 #include "tests/no_heap.hpp"
 
 namespace {
 
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);
-  p += sizeof v;
-  return v;
-}
+using fh::test::get;
+using fh::test::read_golden;
 
 TEST(BishopGolden, PointsAgreeWithTheFloatReference) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/bishop.bin", std::ios::binary);
-  const std::vector<uint8_t> blob{std::istreambuf_iterator<char>(f),
-                                  std::istreambuf_iterator<char>()};
+  const std::vector<uint8_t> blob = read_golden("bishop.bin");
   ASSERT_GE(blob.size(), 8U);
   ASSERT_EQ(std::memcmp(blob.data(), "FHGB", 4), 0);
   const uint8_t* p = blob.data() + 4;
@@ -83,17 +77,6 @@ TEST(Bishop, StraightAndCircleAndBadInput) {
             fh::BishopStatus::kCurvatureTooLarge);
   EXPECT_EQ(fh::integrate_bishop(k.data(), zero.data(), 0, out.data()),
             fh::BishopStatus::kTooFewSamples);
-}
-
-}  // namespace
-
-#include "shape/reconstruct.hpp"
-
-namespace {
-
-std::vector<uint8_t> read_golden(const char* name) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/" + name, std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
 }
 
 // Wavelengths (shape.bin) through the whole firmware shape stage, against the

@@ -4,14 +4,13 @@
 
 #include <cmath>
 #include <cstdint>
-#include <fstream>
-#include <iterator>
 #include <random>
 #include <string>
 #include <vector>
 
 #include "registration/curvature.hpp"
 #include "registration/tunnel_table.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
@@ -79,9 +78,8 @@ TEST(Curvature, ReproducesTheTunnelTables) {
   // The host computed the table curvature in double from the unquantised points;
   // here it is recomputed from the quantised ones: agreement to the point rounding.
   for (const char* digit : {"thumb", "index", "middle", "ring", "pinky"}) {
-    std::ifstream f(std::string(FH_GOLDEN_DIR) + "/tables/" + digit + ".fhtt", std::ios::binary);
-    const std::vector<uint8_t> bytes{std::istreambuf_iterator<char>(f),
-                                     std::istreambuf_iterator<char>()};
+    const std::vector<uint8_t> bytes =
+        fh::test::read_golden(std::string("tables/") + digit + ".fhtt");
     fh::TunnelTableView t;
     ASSERT_EQ(fh::parse_tunnel_table(bytes.data(), bytes.size(), &t), fh::TableStatus::kOk);
     std::vector<fh::Vec3P> pts(static_cast<size_t>(t.n_points));

@@ -5,23 +5,17 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
-#include <iterator>
 #include <string>
 #include <vector>
 
 #include "handmodel/forward.hpp"
 #include "tests/no_heap.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);
-  p += sizeof v;
-  return v;
-}
+using fh::test::get;
+using fh::test::read_golden;
 
 double diff_mm(const fh::Vec3P& a, const double* b) {
   const double dx = a.x.raw / 65536.0 - b[0], dy = a.y.raw / 65536.0 - b[1],
@@ -30,9 +24,7 @@ double diff_mm(const fh::Vec3P& a, const double* b) {
 }
 
 TEST(ForwardGolden, LandmarksAndLocatorsAgreeWithTheFloatReference) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/fk.bin", std::ios::binary);
-  const std::vector<uint8_t> blob{std::istreambuf_iterator<char>(f),
-                                  std::istreambuf_iterator<char>()};
+  const std::vector<uint8_t> blob = read_golden("fk.bin");
   ASSERT_GE(blob.size(), 8U);
   ASSERT_EQ(std::memcmp(blob.data(), "FHGK", 4), 0);
   const uint8_t* p = blob.data() + 4;

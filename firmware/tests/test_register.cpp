@@ -7,8 +7,6 @@
 
 #include <cmath>
 #include <cstdint>
-#include <fstream>
-#include <iterator>
 #include <memory>
 #include <random>
 #include <string>
@@ -16,6 +14,7 @@
 
 #include "registration/register.hpp"
 #include "tests/no_heap.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
@@ -23,9 +22,8 @@ struct V {
   double x, y, z;
 };
 
-std::vector<uint8_t> golden(const std::string& digit) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/tables/" + digit + ".fhtt", std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+std::vector<uint8_t> golden(const std::string& digit) {  // that digit's tunnel table
+  return fh::test::read_golden("tables/" + digit + ".fhtt");
 }
 
 V rot(const double r[3][3], const V& p) {

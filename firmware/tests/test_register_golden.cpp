@@ -6,39 +6,28 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
-#include <iterator>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "registration/register.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
-std::vector<uint8_t> read(const std::string& name) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/" + name, std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
-}
-
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);  // the goldens are little-endian, as x86 and Cortex-M
-  p += sizeof v;
-  return v;
-}
+using fh::test::get;
+using fh::test::read_golden;
 
 TEST(RegisterGolden, AgreesWithTheFloatReference) {
   const char* const names[] = {"thumb", "index", "middle", "ring", "pinky"};
   std::vector<uint8_t> table_bytes[5];
   fh::TunnelTableView tables[5];
   for (int d = 0; d < 5; ++d) {
-    table_bytes[d] = read(std::string("tables/") + names[d] + ".fhtt");
+    table_bytes[d] = read_golden(std::string("tables/") + names[d] + ".fhtt");
     ASSERT_EQ(fh::parse_tunnel_table(table_bytes[d].data(), table_bytes[d].size(), &tables[d]),
               fh::TableStatus::kOk);
   }
-  const std::vector<uint8_t> blob = read("registration.bin");
+  const std::vector<uint8_t> blob = read_golden("registration.bin");
   ASSERT_GE(blob.size(), 8U);
   ASSERT_EQ(std::memcmp(blob.data(), "FHGR", 4), 0);
   const uint8_t* p = blob.data() + 4;

@@ -3,33 +3,26 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
-#include <initializer_list>
 #include <cstdint>
+#include <initializer_list>
 #include <cstring>
-#include <fstream>
-#include <iterator>
 #include <string>
 #include <vector>
 
+#include "shape/fill.hpp"
 #include "shape/grating_curvature.hpp"
+#include "tests/golden_io.hpp"
 #include "tests/no_heap.hpp"
 
 namespace {
 
+using fh::test::get;
+using fh::test::read_golden;
+
 namespace gen = fh::gen;
 
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);
-  p += sizeof v;
-  return v;
-}
-
 TEST(ShapeGolden, GratingCurvatureAgreesWithTheFloatReference) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/shape.bin", std::ios::binary);
-  const std::vector<uint8_t> blob{std::istreambuf_iterator<char>(f),
-                                  std::istreambuf_iterator<char>()};
+  const std::vector<uint8_t> blob = read_golden("shape.bin");
   ASSERT_GE(blob.size(), 8U);
   ASSERT_EQ(std::memcmp(blob.data(), "FHGS", 4), 0);
   const uint8_t* p = blob.data() + 4;
@@ -98,12 +91,6 @@ TEST(Shape, OutOfRangeShiftsAreMissing) {
     }
   }
 }
-
-}  // namespace
-
-#include "shape/fill.hpp"
-
-namespace {
 
 TEST(Fill, ReproducesCubicsAndNeedsFourKnots) {
   // A not-a-knot spline through samples of a cubic is that cubic.

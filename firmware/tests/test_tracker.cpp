@@ -4,20 +4,16 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <fstream>
-#include <iterator>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "registration/tracker.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
-std::vector<uint8_t> read(const std::string& name) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/" + name, std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
-}
+using fh::test::read_golden;
 
 // A straight fiber with the middle tunnel's 1 mm points starting at j0.
 std::vector<fh::Vec3P> fiber(const fh::TunnelTableView& t, int j0) {
@@ -46,7 +42,7 @@ std::vector<fh::Vec3P> fiber(const fh::TunnelTableView& t, int j0) {
 }
 
 TEST(Tracker, WindowsAfterGoodFramesAndResetsLikeTheReference) {
-  const std::vector<uint8_t> bytes = read("tables/middle.fhtt");
+  const std::vector<uint8_t> bytes = read_golden("tables/middle.fhtt");
   fh::TunnelTableView t;
   ASSERT_EQ(fh::parse_tunnel_table(bytes.data(), bytes.size(), &t), fh::TableStatus::kOk);
   auto ws = std::make_unique<fh::RegisterWorkspace>();

@@ -4,22 +4,20 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
-#include <fstream>
-#include <iterator>
 #include <string>
 #include <vector>
 
 #include "common/crc32.hpp"
 #include "registration/tunnel_table.hpp"
 #include "tests/no_heap.hpp"
+#include "tests/golden_io.hpp"
 
 namespace {
 
 const char* const kDigitNames[] = {"thumb", "index", "middle", "ring", "pinky"};
 
-std::vector<uint8_t> golden(const std::string& digit) {
-  std::ifstream f(std::string(FH_GOLDEN_DIR) + "/tables/" + digit + ".fhtt", std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+std::vector<uint8_t> golden(const std::string& digit) {  // that digit's tunnel table
+  return fh::test::read_golden("tables/" + digit + ".fhtt");
 }
 
 TEST(Crc32, MatchesTheStandardCheckValue) {

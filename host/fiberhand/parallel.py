@@ -40,6 +40,28 @@ def advance(units: int) -> None:
             _local[2](_local[0], _local[1])
 
 
+def advancer(weight: int = 1) -> Callable[[int], None]:
+    """A stage's ``progress(done_so_far)`` callback turned into `advance` calls of
+    ``weight`` units per item."""
+    done = [0]
+
+    def tick(k: int) -> None:
+        advance(weight * (k - done[0]))
+        done[0] = k
+
+    return tick
+
+
+#: Loops report their progress every this many items (and at the end).
+REPORT_EVERY = 30
+
+
+def report(progress: Callable[[int], None] | None, done: int, total: int) -> None:
+    """Call ``progress(done)`` every `REPORT_EVERY` items and at ``total``."""
+    if progress is not None and (done % REPORT_EVERY == 0 or done == total):
+        progress(done)
+
+
 def default_workers(n_tasks: int) -> int:
     return max(1, min(os.cpu_count() or 1, n_tasks))
 

@@ -44,7 +44,7 @@ from fiberhand.evaluation import (
 )
 from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
 from fiberhand.handmodel import scale_hand
-from fiberhand.parallel import ProgressFn, advance, run_tasks
+from fiberhand.parallel import ProgressFn, advancer, run_tasks
 from fiberhand.recording import read_session
 from fiberhand.reference import calibrate_placement, register_session, solve_session
 from fiberhand.registration import TunnelTable, build_tunnel_tables
@@ -102,17 +102,6 @@ class _SessionPass:
     alignment_frames: list[AlignmentFrame]
 
 
-def _ticker(weight: int = 1) -> Callable[[int], None]:
-    """A stage's ``progress(frames_done)`` turned into `advance` calls (``weight`` units each)."""
-    done = [0]
-
-    def tick(k: int) -> None:
-        advance(weight * (k - done[0]))
-        done[0] = k
-
-    return tick
-
-
 def _paths(folder: Path, subject: int, session: int) -> dict[str, Path]:
     return {p: folder / f"S{subject:02d}_session{session}_{p}.mcap" for p in PHASES}
 
@@ -125,7 +114,7 @@ def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
     recs = {p: read_session(path) for p, path in _paths(folder, subject, session).items()}
     meta = recs["range_of_motion"].metadata
     shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
-    registered = {p: register_session(data, glove.fiber, tables, progress=_ticker())
+    registered = {p: register_session(data, glove.fiber, tables, progress=advancer())
                   for p, data in recs.items()}
     placement = calibrate_placement(registered["range_of_motion"], shape, glove.hub.placement)
     out: list[_Recorded] = []
@@ -133,13 +122,13 @@ def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
     frames: list[AlignmentFrame] = []
     for phase, session_data in recs.items():
         reg = registered[phase]
-        posed = solve_session(reg, shape, placement, progress=_ticker())
+        posed = solve_session(reg, shape, placement, progress=advancer())
         stem = f"S{subject:02d}_session{session}_{phase}"
         if references is not None:
             ref = references[stem]
         else:
             ref = session_reference(session_data, glove, shape,
-                                    progress=_ticker(REFERENCE_WEIGHT))
+                                    progress=advancer(REFERENCE_WEIGHT))
         refs[stem] = ref
         scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
         n_g = max(reg.t_ns.size, 1)

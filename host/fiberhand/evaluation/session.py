@@ -25,6 +25,7 @@ from fiberhand.evaluation.markers import MARKER_SET, MarkerSet
 from fiberhand.fiberpath import root_for_placement
 from fiberhand.glove import DIGITS, Glove
 from fiberhand.handmodel import N_LANDMARKS, HandShape
+from fiberhand.parallel import report
 from fiberhand.recording import Session
 
 FloatArray = NDArray[np.float64]
@@ -80,8 +81,7 @@ def session_reference(session: Session, glove: Glove, shape: HandShape,
         # there; only a frame without a fit (no alignment, too few markers) resets.
         usable = ref.fit is not None and ref.fit.status != "too_few_markers"
         previous = ref.fit.theta if usable and ref.fit is not None else None
-        if progress is not None and ((j + 1) % 30 == 0 or j + 1 == frames.size):
-            progress(j + 1)
+        report(progress, j + 1, frames.size)
     return SessionReference(session.t_ns[frames], tuple(refs))
 
 

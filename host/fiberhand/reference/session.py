@@ -30,6 +30,7 @@ from fiberhand.glove import DIGITS, FiberSpec, HubPlacement
 from fiberhand.handmodel import HandShape, forward
 from fiberhand.ik import solve_frame
 from fiberhand.ik.selfcal import self_calibrate
+from fiberhand.parallel import report
 from fiberhand.recording import Session
 from fiberhand.registration import FiberRegistrar, TunnelTable
 from fiberhand.shape import reconstruct_shape
@@ -96,8 +97,7 @@ def register_session(session: Session, fiber: FiberSpec, tables: Mapping[str, Tu
             if result.ok:
                 fibers[g, i], ok[g, i] = result.fiber_hub_mm, True
                 start[g, i] = result.start_index_mm
-        if progress is not None and ((g + 1) % 30 == 0 or g + 1 == n_g):
-            progress(g + 1)
+        report(progress, g + 1, n_g)
     return RegisteredSession(session.t_ns[frames], fibers, ok, start, shape_failed,
                              time.perf_counter() - started)
 
@@ -157,7 +157,6 @@ def solve_session(registered: RegisteredSession, shape: HandShape, placement: Hu
             iterations[g] = result.iterations
             landmarks[g] = forward(shape, result.theta).landmarks
             previous, previous_t = result.theta, t_s
-        if progress is not None and ((g + 1) % 30 == 0 or g + 1 == n_g):
-            progress(g + 1)
+        report(progress, g + 1, n_g)
     return PosedSession(registered.t_ns, theta, landmarks, converged, iterations,
                         time.perf_counter() - started)

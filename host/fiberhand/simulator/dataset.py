@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from fiberhand.glove import Glove, load_glove
-from fiberhand.parallel import advance, run_tasks
+from fiberhand.parallel import advancer, run_tasks
 from fiberhand.recording.metadata import software_version
 from fiberhand.simulator.data import data_file
 from fiberhand.simulator.motion import PHASES, Motion, concatenate, load_leap, truncate
@@ -118,14 +118,9 @@ def _simulate_one(out_dir: Path, config: DatasetConfig, glove: Glove,
     instance = glove_instance(glove, _seed(config.seed, 1), config.model)
     state = session_state(glove, rec.session_seed, config.model)
     motion = _motion(config, subject, rec.phase)
-    done = [0]
-
-    def tick(k: int) -> None:
-        advance(k - done[0])
-        done[0] = k
-
     return simulate_session(out_dir / f"{rec.stem}.mcap", glove, instance, subject,
-                            rec.session, state, motion, config.model, rec.seed, progress=tick)
+                            rec.session, state, motion, config.model, rec.seed,
+                            progress=advancer())
 
 
 def expected_frames(config: DatasetConfig) -> int:

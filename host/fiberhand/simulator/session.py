@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from fiberhand.fiberpath import root_for_placement, route_fiber
 from fiberhand.glove import DIGITS, Glove
 from fiberhand.handmodel import HandPose, forward
+from fiberhand.parallel import report
 from fiberhand.recording import ErrorSource as RecordedSource
 from fiberhand.recording import SessionMetadata, SessionWriter, write_c3d
 from fiberhand.simulator.mocap import MocapLab, MocapSystem
@@ -132,7 +133,7 @@ def simulate_session(
     ``seed`` drives the interrogator, the mocap noise and the gaps of this
     recording. With ``c3d`` the markers are also written next to it as
     ``<stem>.c3d``. ``progress`` is called with the number of frames done
-    every 30 frames and at the end. Cost: about 18 ms per frame (five fiber
+    every `REPORT_EVERY` frames and at the end. Cost: about 18 ms per frame (five fiber
     routes and forward models dominate).
     """
     out = Path(path)
@@ -181,8 +182,7 @@ def simulate_session(
                 int(t_ns[k]), **glove_args, fibers_mm=fibers, tunnel_start_index=start,
                 theta=theta, landmarks_mm=pose_w.landmarks, world_from_hub=w_from_h,
                 markers_mm=frame.markers_mm, occluded=frame.occluded)
-            if progress is not None and ((k + 1) % 30 == 0 or k + 1 == motion.n_frames):
-                progress(k + 1)
+            report(progress, k + 1, motion.n_frames)
     c3d_path = None
     if c3d:
         c3d_path = out.with_suffix(".c3d")
