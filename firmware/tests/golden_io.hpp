@@ -9,6 +9,8 @@
 #include <string>
 #include <vector>
 
+#include "handmodel/forward.hpp"
+
 namespace fh::test {
 
 inline std::vector<uint8_t> read_file(const std::string& path) {
@@ -30,6 +32,24 @@ T get(const uint8_t*& p) {
   std::memcpy(&v, p, sizeof v);
   p += sizeof v;
   return v;
+}
+
+// The hand shape block of fk.bin / ik.bin (HandShapeQ field order).
+inline HandShapeQ get_shape(const uint8_t*& p) {
+  HandShapeQ shape{};
+  const auto vec = [&p] { return Vec3P{Pos{get<int32_t>(p)}, Pos{get<int32_t>(p)}, Pos{get<int32_t>(p)}}; };
+  for (auto& b : shape.base) b = vec();
+  for (auto& d : shape.bone) {
+    for (Pos& b : d) b.raw = get<int32_t>(p);
+  }
+  for (auto& row : shape.thumb_rest) {
+    for (Unit& e : row) e.raw = get<int32_t>(p);
+  }
+  shape.palm_centre = vec();
+  shape.dorsum = vec();
+  for (Unit& e : shape.locator_fraction) e.raw = get<int32_t>(p);
+  for (Pos& e : shape.locator_height) e.raw = get<int32_t>(p);
+  return shape;
 }
 
 }  // namespace fh::test

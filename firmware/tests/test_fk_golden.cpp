@@ -30,22 +30,7 @@ TEST(ForwardGolden, LandmarksAndLocatorsAgreeWithTheFloatReference) {
   const uint8_t* p = blob.data() + 4;
   ASSERT_EQ(get<uint16_t>(p), 1);
   const int n = get<uint16_t>(p);
-  fh::HandShapeQ shape{};
-  for (auto& b : shape.base) {
-    b.x.raw = get<int32_t>(p);
-    b.y.raw = get<int32_t>(p);
-    b.z.raw = get<int32_t>(p);
-  }
-  for (auto& d : shape.bone) {
-    for (fh::Pos& b : d) b.raw = get<int32_t>(p);
-  }
-  for (auto& row : shape.thumb_rest) {
-    for (fh::Unit& e : row) e.raw = get<int32_t>(p);
-  }
-  shape.palm_centre = {fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}};
-  shape.dorsum = {fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}};
-  for (fh::Unit& e : shape.locator_fraction) e.raw = get<int32_t>(p);
-  for (fh::Pos& e : shape.locator_height) e.raw = get<int32_t>(p);
+  const fh::HandShapeQ shape = fh::test::get_shape(p);
   double worst_landmark = 0.0, worst_locator = 0.0, worst_axis = 0.0, worst_origin = 0.0;
   fh::HandPoseQ pose{};
   for (int r = 0; r < n; ++r) {

@@ -1,4 +1,4 @@
-"""The fiber constants the firmware compiles in, from the glove description.
+"""The fiber and hand-model constants the firmware compiles in, from the glove description.
 
     build/venv/bin/python tools/firmware_tables/make_fiber_constants.py [--out FILE]
 
@@ -7,7 +7,9 @@ wavelengths (pm x 256) and, per grating, the 3x3 solve from wavelength
 shifts to [common-mode strain, k1, k2] (the reference's
 `curvature_lsq_matrix` divided by gauge factor x nominal wavelength;
 per pm, LSB 2^-46), and the not-a-knot spline from the gratings to the 1 mm
-samples (the reference's `interpolation_matrix`, LSB 2^-30). A host test
+samples (the reference's `interpolation_matrix`, LSB 2^-30), and the hand
+model's joint limits in theta's raw formats (INT32_MIN / INT32_MAX where a
+parameter is unlimited). A host test
 regenerates it and fails on a difference.
 """
 
@@ -19,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from fiberhand.glove import load_glove
+from fiberhand.handmodel import LOWER_LIMITS, PARAMETERS, UPPER_LIMITS
 from fiberhand.shape.curvature import curvature_lsq_matrix, interpolation_matrix
 
 REPO = Path(__file__).resolve().parents[2]
@@ -31,6 +34,16 @@ def _ints(values: np.ndarray, name: str) -> list[int]:
     out = [int(v) for v in np.round(values).astype(np.int64).reshape(-1)]
     if any(abs(v) >= 2**31 for v in out):
         raise SystemExit(f"{name}: a value does not fit int32; change the Q format")
+    return out
+
+
+def _limits(values: np.ndarray, lower: bool) -> list[str]:
+    out = []
+    for v, p in zip(values, PARAMETERS, strict=True):
+        if not np.isfinite(v):
+            out.append("INT32_MIN" if lower else "INT32_MAX")
+        else:
+            out.append(str(_ints(np.array([v * 2 ** (28 if p.unit == "rad" else 16)]), p.name)[0]))
     return out
 
 
@@ -87,6 +100,12 @@ def render() -> str:
         "constexpr int32_t kInterp[kShapePoints][kGratings] = {",
         *interp_rows,
         "};",
+        "",
+        "// Hand model joint limits per parameter: angles Q3.28 rad, root translation Q15.16 mm.",
+        f"constexpr int32_t kLowerLimit[{len(PARAMETERS)}] = {{"
+        + ", ".join(_limits(LOWER_LIMITS, True)) + "};",
+        f"constexpr int32_t kUpperLimit[{len(PARAMETERS)}] = {{"
+        + ", ".join(_limits(UPPER_LIMITS, False)) + "};",
         "",
         "}  // namespace fh::gen",
         "",

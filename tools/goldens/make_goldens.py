@@ -24,6 +24,14 @@ reference `forward` of the rounded shape and theta: f64 landmarks[21][3],
 f64 locators[14][3], f64 joint_axes[28][3], f64 joint_origins[28][3] (the
 Jacobians' revolute axes and points). Magic "FHGK".
 
+Inverse kinematics (``ik.bin``, magic "FHGI", `ik_records`): once the
+session's scaled hand (the FK shape block layout), the nominal placement
+(i32 R[9] Q1.30, i32 t[3] Q15.16), u16 n fiber points and f64 cold[28] (the
+reference's `root_for_placement`); per frame u8 digit mask, u8 has_previous,
+i32 initial[28], i32 previous[28] (theta raw formats), i32 fibers[digits in
+mask][n][3] (Q15.16 mm, hub frame), then the reference's f64 theta[28], f64
+landmarks[21][3], f64 cost, u8 iterations, u8 converged.
+
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
 error sources) is reconstructed by the float reference (`reconstruct_shape`),
@@ -51,7 +59,10 @@ from pathlib import Path
 
 import numpy as np
 from fiberhand.glove import DIGITS, load_glove
-from fiberhand.handmodel import LOWER_LIMITS, UPPER_LIMITS, forward, scale_hand
+from fiberhand.fiberpath import root_for_placement
+from fiberhand.handmodel import LOWER_LIMITS, UPPER_LIMITS, HandShape, forward, scale_hand
+from fiberhand.ik import solve_frame
+from fiberhand.reference import register_session
 from fiberhand.recording import Session
 from fiberhand.registration import build_tunnel_tables, register_fiber
 from fiberhand.shape import reconstruct_shape
@@ -68,7 +79,8 @@ Q16 = 65536.0
 WL_Q = 256.0
 #: What the firmware tests demand (firmware/tests/test_*_golden.cpp).
 TOLERANCES = {"start_index_agreement": 0.99, "fiber_mm_when_index_agrees": 0.01,
-              "grating_curvature_per_mm": 2e-9, "bishop_points_mm": 1e-3}
+              "grating_curvature_per_mm": 2e-9, "bishop_points_mm": 1e-3,
+              "ik_fingertip_mm_p99": 0.01, "ik_fingertip_mm_max": 0.1}
 
 
 def _session() -> Session:
@@ -80,6 +92,8 @@ def _session() -> Session:
 #: reconstruct policy) so the firmware's missing-grating fill is checked too.
 MASKED_COPIES = 40
 FK_POSES = 200  # random poses over the joint limits, any root
+IK_COLD_EVERY = 15  # IK golden frames that start cold (no previous solution)
+IK_DROP_EVERY = 7   # IK golden frames with one digit's fiber dropped
 
 
 def shape_inputs(session: Session) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -134,22 +148,36 @@ def bishop_records(session: Session) -> list[bytes]:
     return out
 
 
+def _q(values: np.ndarray, bits: int) -> np.ndarray:
+    return np.round(np.asarray(values) * 2.0**bits).astype(np.int32)
+
+
+def _shape_block(shape: HandShape) -> tuple[bytes, HandShape]:
+    """The firmware's HandShapeQ bytes, and the shape those rounded values describe."""
+    block = b"".join(a.astype("<i4").tobytes() for a in (
+        _q(shape.base_mm, 16), _q(shape.bone_mm, 16), _q(shape.thumb_rest_rotation, 30),
+        _q(shape.palm_centre_mm, 16), _q(shape.dorsum_mm, 16), _q(shape.locator_fraction, 30),
+        _q(shape.locator_height_mm, 16)))
+    exact = dataclasses.replace(
+        shape, base_mm=_q(shape.base_mm, 16) / 2.0**16, bone_mm=_q(shape.bone_mm, 16) / 2.0**16,
+        dorsum_mm=_q(shape.dorsum_mm, 16) / 2.0**16,
+        locator_fraction=_q(shape.locator_fraction, 30) / 2.0**30,
+        locator_height_mm=_q(shape.locator_height_mm, 16) / 2.0**16)
+    return block, exact
+
+
+def _theta_raw(theta: np.ndarray) -> np.ndarray:
+    return np.concatenate([_q(theta[0:3], 28), _q(theta[3:6], 16), _q(theta[6:], 28)])
+
+
+def _theta_value(raw: np.ndarray) -> np.ndarray:
+    return np.concatenate([raw[0:3] / 2.0**28, raw[3:6] / 2.0**16, raw[6:] / 2.0**28])
+
+
 def fk_records() -> tuple[bytes, list[bytes]]:
     """The hand shape block and per pose: theta (rounded) and the reference FK of it."""
-    shape = scale_hand(205.0, 92.0)
     rng = np.random.default_rng(SEED)
-
-    def q(values: np.ndarray, bits: int) -> np.ndarray:
-        return np.round(np.asarray(values) * 2.0**bits).astype(np.int32)
-
-    block = b"".join(a.astype("<i4").tobytes() for a in (
-        q(shape.base_mm, 16), q(shape.bone_mm, 16), q(shape.thumb_rest_rotation, 30),
-        q(shape.palm_centre_mm, 16), q(shape.dorsum_mm, 16), q(shape.locator_fraction, 30),
-        q(shape.locator_height_mm, 16)))
-    exact = dataclasses.replace(
-        shape, base_mm=q(shape.base_mm, 16) / 2.0**16, bone_mm=q(shape.bone_mm, 16) / 2.0**16,
-        locator_fraction=q(shape.locator_fraction, 30) / 2.0**30,
-        locator_height_mm=q(shape.locator_height_mm, 16) / 2.0**16)
+    block, exact = _shape_block(scale_hand(205.0, 92.0))
     out = []
     for _ in range(FK_POSES):
         theta = np.zeros(28)
@@ -157,14 +185,64 @@ def fk_records() -> tuple[bytes, list[bytes]]:
         theta[6:] = lo + (hi - lo) * rng.uniform(size=22)
         theta[0:3] = rng.uniform(-np.pi, np.pi, 3)
         theta[3:6] = rng.uniform(-300.0, 300.0, 3)
-        raw = np.concatenate([q(theta[0:3], 28), q(theta[3:6], 16), q(theta[6:], 28)])
-        th = np.concatenate([raw[0:3] / 2.0**28, raw[3:6] / 2.0**16, raw[6:] / 2.0**28])
-        pose = forward(exact, th)
+        raw = _theta_raw(theta)
+        pose = forward(exact, _theta_value(raw))
         out.append(raw.astype("<i4").tobytes() + pose.landmarks.astype("<f8").tobytes()
                    + pose.locators.astype("<f8").tobytes()
                    + pose.joint_axes.astype("<f8").tobytes()
                    + pose.joint_origins.astype("<f8").tobytes())
     return block, out
+
+
+def ik_records(session: Session) -> tuple[bytes, list[bytes]]:
+    """The IK's fixed inputs and, per glove frame, one solve of the float reference.
+
+    Fibers are the reference's registrations of the golden session rounded to
+    Q15.16; the hand is the session's scaled model and the hub sits at the
+    glove's nominal placement (rounded to Q1.30 / Q15.16). Frames run in
+    order, each warm-started from the reference's (rounded) previous answer
+    with the previous-frame term on; every IK_COLD_EVERY-th frame starts cold
+    and a few frames drop a digit, so held joints are covered.
+    """
+    glove = load_glove()
+    meta = session.metadata
+    block, exact = _shape_block(scale_hand(meta.hand_length_mm, meta.hand_breadth_mm))
+    nominal = glove.hub.placement
+    r_q, t_q = _q(nominal.rotation, 30), _q(nominal.translation_mm, 16)
+    placement = dataclasses.replace(nominal, rotation=r_q / 2.0**30, translation_mm=t_q / 2.0**16)
+    cold = root_for_placement(placement)
+    registered = register_session(session, glove.fiber, build_tunnel_tables(glove, 3))
+    rng = np.random.default_rng(SEED)
+    n = glove.fiber.n_points
+    head = (block + r_q.astype("<i4").tobytes() + t_q.astype("<i4").tobytes()
+            + struct.pack("<H", n) + cold.astype("<f8").tobytes())
+    out = []
+    previous: np.ndarray | None = None
+    for g in range(registered.t_ns.size):
+        raw_fibers = {d: np.round(f * Q16).astype(np.int32)
+                      for d, f in registered.frame(g).items() if f is not None}
+        if g % IK_DROP_EVERY == IK_DROP_EVERY - 1 and len(raw_fibers) > 1:
+            del raw_fibers[DIGITS[int(rng.integers(0, len(DIGITS)))]]
+        if not raw_fibers:
+            continue
+        cold_start = previous is None or g % IK_COLD_EVERY == 0
+        initial_raw = _theta_raw(cold if cold_start else previous)
+        previous_raw = np.zeros(28, dtype=np.int32) if cold_start else initial_raw
+        fibers = {d: raw_fibers[d] / Q16 if d in raw_fibers else None for d in DIGITS}
+        result = solve_frame(exact, fibers, placement=placement,
+                             initial=_theta_value(initial_raw),
+                             previous=None if cold_start else _theta_value(previous_raw),
+                             gap_s=None if cold_start else 1.0 / 60.0)
+        previous = result.theta
+        mask = sum(1 << i for i, d in enumerate(DIGITS) if d in raw_fibers)
+        rec = struct.pack("<BB", mask, int(not cold_start)) + initial_raw.astype("<i4").tobytes()
+        rec += previous_raw.astype("<i4").tobytes()
+        rec += b"".join(raw_fibers[d].astype("<i4").tobytes() for d in DIGITS if d in raw_fibers)
+        rec += (result.theta.astype("<f8").tobytes()
+                + forward(exact, result.theta).landmarks.astype("<f8").tobytes()
+                + struct.pack("<dBB", result.cost, result.iterations, int(result.converged)))
+        out.append(rec)
+    return head, out
 
 
 def records(session: Session) -> list[bytes]:
@@ -199,10 +277,11 @@ def write(out_dir: Path) -> dict[str, object]:
         blob = magic + struct.pack("<HH", 1, len(recs)) + b"".join(recs)
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}
-    block, fk = fk_records()
-    blob = b"FHGK" + struct.pack("<HH", 1, len(fk)) + block + b"".join(fk)
-    (out_dir / "fk.bin").write_bytes(blob)
-    files["fk.bin"] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(fk)}
+    for name, magic, (block, recs) in (("fk.bin", b"FHGK", fk_records()),
+                                       ("ik.bin", b"FHGI", ik_records(session))):
+        blob = magic + struct.pack("<HH", 1, len(recs)) + block + b"".join(recs)
+        (out_dir / name).write_bytes(blob)
+        files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}
     index: dict[str, object] = {
         "files": files,
         "generator": "tools/goldens/make_goldens.py",

@@ -1,0 +1,91 @@
+// Per-frame inverse kinematics in fixed point: the reference's ik.solve_frame,
+// term for term and weight for weight (host/fiberhand/ik/residuals.py).
+//
+// Every residual row is scaled as the reference stacks it (sqrt(w) x unit
+// factor) and held in Q9.22 with its Jacobian row; J^T J, J^T r and the cost
+// are exact int64 sums (rows and Jacobian entries are clamped to 32 units, so
+// 128 rows cannot overflow: 2^54 x 2^7). The damped normal matrix is scaled
+// by a power of two per column to a unit diagonal, factored by Cholesky in
+// Q1.30 with overflow-checked int64 arithmetic, and the right-hand side
+// shares one exponent. Levenberg-Marquardt damping mu = 10^k follows the
+// reference's schedule; the iteration count is bounded by kIkIterations.
+#pragma once
+
+#include <cstdint>
+
+#include "handmodel/forward.hpp"
+
+namespace fh {
+
+constexpr int kIkIterations = 10;
+constexpr int kIkMaxFiberPoints = 256;
+constexpr int kDistalDirectionSamples = 5;  // paper: d = unit(x_N - x_{N-5})
+constexpr int kIkMaxFree = 26;              // root 6 + 5 digits x 4 (wrist held)
+constexpr int kIkRowFracBits = 22;
+
+// p_palm = R p_hub + t: where the hub sits on the hand (the calibration's placement).
+struct HubPlacementQ {
+  Unit r[3][3];
+  Pos t[3];
+};
+
+// Everything the IK needs that does not change between frames.
+struct IkModel {
+  HandShapeQ shape;
+  Unit dorsum_r[3][3];  // target dorsum rotation in the hub frame, R^T
+  Vec3P dorsum_p;       // target dorsum position, R^T (dorsum - t)
+  int32_t cold_start[kParameters];  // palm on the placement, digits straight
+};
+
+void make_ik_model(const HandShapeQ& shape, const HubPlacementQ& placement, IkModel* out);
+
+// Registered fibers in the hub frame, n points each (proximal first); nullptr
+// where the digit has no fiber this frame.
+struct IkFibers {
+  const Vec3P* points[5] = {nullptr, nullptr, nullptr, nullptr, nullptr};
+  int n = 0;
+};
+
+struct IkResult {
+  int32_t theta[kParameters];
+  Pos digit_rms[5];  // RMS of distal and locator-to-fiber distances (0 when absent)
+  int64_t cost;      // the weighted objective, LSB 2^-44
+  int iterations;
+  bool converged;
+  bool solved;       // false: bad input (no fiber, n out of range); theta = initial
+};
+
+// Scratch kept by the caller (about 12 KB).
+struct IkWorkspace {
+  struct Normal {
+    int64_t h[kIkMaxFree][kIkMaxFree];
+    int64_t g[kIkMaxFree];
+    int64_t cost;
+  } eq[2];
+  int64_t a[kIkMaxFree][kIkMaxFree];  // scaled damped matrix, then its Cholesky factor
+  int64_t x[kIkMaxFree];
+  HandPoseQ pose;
+};
+
+// The parameters the solve moves: the root and the joints of digits with a
+// fiber (the wrist is held); slot[p] is p's index among them or -1.
+struct FreeSet {
+  int n;
+  int8_t slot[kParameters];
+  bool angle[kIkMaxFree];
+  int param[kIkMaxFree];
+};
+void select_free(const IkFibers& fibers, FreeSet* out);
+
+// The objective at theta (LSB 2^-44), leaving J^T J and J^T r over the free
+// parameters in ws->eq[0] (for diagnosis and the gradient test).
+int64_t ik_objective(const IkModel& model, const IkFibers& fibers,
+                     const int32_t (&theta)[kParameters], const int32_t* previous,
+                     IkWorkspace* ws);
+
+// initial: starting theta (the previous solution, or model.cold_start).
+// previous: the previous solution when the previous-frame term applies, else nullptr.
+void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&initial)[kParameters],
+              const int32_t* previous, IkWorkspace* ws, IkResult* out);
+
+}  // namespace fh
