@@ -7,7 +7,7 @@ VENV := build/venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: all demo test test-host test-firmware lint bench setup clean help
+.PHONY: all demo test test-host test-firmware firmware lint bench setup clean help
 
 all: test
 
@@ -17,6 +17,7 @@ help:
 	@echo "              (host pytest, firmware ctest, ruff, mypy)"
 	@echo "make setup  - only create build/venv with the host package"
 	@echo "make bench  - time the firmware's x86 stages beside the float reference"
+	@echo "make firmware - only build the x86 firmware (build/firmware-host)"
 	@echo "make clean  - remove build/"
 
 setup: $(STAMP)
@@ -45,27 +46,30 @@ $(PB_MANIFEST): $(PIP_STAMP) $(PROTO_FILES) $(CODEGEN)
 $(STAMP): $(PIP_STAMP) $(PB_MANIFEST)
 	@touch $@
 
-demo: $(STAMP)
+demo: $(STAMP) firmware
 	$(VENV)/bin/fiberhand demo --out build/demo
 
-test: test-host test-firmware lint
+test: test-firmware test-host lint
 
-test-host: $(STAMP)
+# The host tests replay sessions through the x86 firmware (fh_replay).
+test-host: $(STAMP) firmware
 	cd host && ../$(PY) -m pytest
 
 # Firmware, x86-64 host build (firmware/README.md): cmake + GoogleTest via ctest.
 FW_BUILD := build/firmware-host
 FW_TOOLS := cmake g++ libgtest-dev
-test-firmware:
+firmware:
 	@command -v cmake >/dev/null && command -v g++ >/dev/null && \
 	  test -f /usr/include/gtest/gtest.h || { \
 	  echo "installing $(FW_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FW_TOOLS); }
 	cmake -S firmware -B $(FW_BUILD) -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(FW_BUILD) -j2
+
+test-firmware: firmware
 	ctest --test-dir $(FW_BUILD) --output-on-failure
 
 # Benchmarks (tools/bench/bench.py): firmware x86 vs the float reference, side by side.
-bench: $(STAMP) test-firmware
+bench: $(STAMP) firmware
 	$(PY) tools/bench/bench.py
 
 lint: $(STAMP)

@@ -51,6 +51,15 @@ add_library(fh_ik STATIC ik/ik.cpp)
 target_link_libraries(fh_ik PUBLIC fh_handmodel)
 target_compile_options(fh_ik PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+add_library(fh_pipeline STATIC pipeline/pipeline.cpp)
+target_link_libraries(fh_pipeline PUBLIC fh_registration fh_shape fh_ik)
+target_compile_options(fh_pipeline PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
+# The x86 pipeline over a recorded session (fiberhand replay): platform code.
+add_executable(fh_replay replay/replay_main.cpp)
+target_link_libraries(fh_replay PRIVATE fh_pipeline)
+target_compile_options(fh_replay PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
 # Benchmark program (make bench, tools/bench/bench.py); not a test.
 add_executable(fh_bench bench/bench_stages.cpp)
 target_link_libraries(fh_bench PRIVATE fh_registration fh_shape)
@@ -64,8 +73,8 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_register.cpp tests/test_register_golden.cpp
                tests/test_tracker.cpp tests/test_shape_golden.cpp
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
-               tests/no_heap.cpp)
-target_link_libraries(fh_tests PRIVATE fh_registration fh_shape fh_ik GTest::gtest_main)
+               tests/test_pipeline.cpp tests/no_heap.cpp)
+target_link_libraries(fh_tests PRIVATE fh_pipeline GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")
 include(GoogleTest)

@@ -62,7 +62,7 @@ void apply_transform(const RigidTransform& x, const Vec3P* in, int n, Vec3P* out
 }
 
 Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& table,
-                            int window_lo, int window_hi, RegisterWorkspace* ws) {
+                            int window_lo, int window_hi, RegisterWorkspace* ws, int frac_bits) {
   Registration out;
   const int m = table.multiplier;
   const int nt = table.n_points;
@@ -74,6 +74,10 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
   }
   out.lo = lo;
   out.hi = hi;
+  if (frac_bits < 16 || frac_bits > kCurvatureFracBits) {
+    out.status = RegisterStatus::kBadFiber;
+    return out;
+  }
   if (n < 4) {
     out.status = RegisterStatus::kTooFewPoints;
     return out;
@@ -95,8 +99,8 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
   const int ext_lo = lo > 0 ? lo - 1 : 0;
   const int ext_hi = hi + 1 < n_up - nt ? hi + 1 : n_up - nt;
   const int used_end = ext_hi + nt;  // exclusive, <= n_up
-  if (upsample(points, n, m, ws->up_fine, kCurvatureFracBits - 16, ext_lo, used_end - 1) !=
-      UpsampleStatus::kOk) {
+  if (upsample(points, n, m, ws->up_fine, kCurvatureFracBits - frac_bits, ext_lo, used_end - 1,
+               frac_bits) != UpsampleStatus::kOk) {
     out.status = RegisterStatus::kBadFiber;
     return out;
   }

@@ -57,9 +57,12 @@ struct RegisterWorkspace {
 };
 
 // window_lo/hi: inclusive upsampled window, or -1/-1 for the digit's range.
+// frac_bits (16..kCurvatureFracBits): the points' format; Q11.20 points (from
+// reconstruct_shape) give the curvature their full precision.
 [[nodiscard]] Registration register_fiber(const Vec3P* points, int n,
                                           const TunnelTableView& table, int window_lo,
-                                          int window_hi, RegisterWorkspace* ws);
+                                          int window_hi, RegisterWorkspace* ws,
+                                          int frac_bits = 16);
 
 // p_hub = R p + t for n points (rounded, saturated).
 void apply_transform(const RigidTransform& x, const Vec3P* in, int n, Vec3P* out);

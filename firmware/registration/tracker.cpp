@@ -3,7 +3,7 @@
 namespace fh {
 
 Registration FiberTracker::update(const Vec3P* points, int n, int64_t t_ns,
-                                  RegisterWorkspace* ws) {
+                                  RegisterWorkspace* ws, int frac_bits) {
   ++counters_.frames;
   if (has_previous_) {
     if (t_ns < previous_t_ns_) {
@@ -25,7 +25,7 @@ Registration FiberTracker::update(const Vec3P* points, int n, int64_t t_ns,
   } else {
     ++counters_.full_searches;
   }
-  const Registration r = register_fiber(points, n, table_, lo, hi, ws);
+  const Registration r = register_fiber(points, n, table_, lo, hi, ws, frac_bits);
   if (r.status == RegisterStatus::kOk) {
     has_previous_ = true;
     previous_index_ = r.start_index;

@@ -27,9 +27,10 @@ class FiberTracker {
   explicit FiberTracker(const TunnelTableView& table)
       : table_(table), half_width_(kMaxSlideMmPerFrame * table.multiplier) {}
 
-  // Register the frame taken at t_ns (any epoch). ws: caller-owned scratch.
+  // Register the frame taken at t_ns (any epoch). ws: caller-owned scratch;
+  // frac_bits: the points' format (register_fiber).
   [[nodiscard]] Registration update(const Vec3P* points, int n, int64_t t_ns,
-                                    RegisterWorkspace* ws);
+                                    RegisterWorkspace* ws, int frac_bits = 16);
   void reset() { has_previous_ = false; }
   const TrackerCounters& counters() const { return counters_; }
   int half_width() const { return half_width_; }

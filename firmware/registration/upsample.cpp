@@ -44,10 +44,12 @@ void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
 }  // namespace
 
 UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra_bits,
-                        int first, int last) {
+                        int first, int last, int in_frac_bits) {
   if (m < 1 || m > kMaxMultiplier || extra_bits < 0 || extra_bits > 6) {
     return UpsampleStatus::kBadMultiplier;
   }
+  if (in_frac_bits < 16 || in_frac_bits > 24) return UpsampleStatus::kBadMultiplier;
+  const int64_t max_sd = kMaxSecondDifferenceRaw * (int64_t{1} << (in_frac_bits - 16));
   if (n < 4) return UpsampleStatus::kTooFewPoints;
   if (n > kMaxSplineKnots) return UpsampleStatus::kTooManyPoints;
   for (int i = 1; i < kMaxSplineKnots - 1; ++i) {
@@ -55,7 +57,7 @@ UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra
     for (int a = 0; a < 3; ++a) {
       const int64_t sd = int64_t{component(points[i - 1], a)} - 2 * int64_t{component(points[i], a)} +
                          component(points[i + 1], a);
-      if (sd > kMaxSecondDifferenceRaw || sd < -kMaxSecondDifferenceRaw) {
+      if (sd > max_sd || sd < -max_sd) {
         return UpsampleStatus::kOutOfRange;
       }
     }

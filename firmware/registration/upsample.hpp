@@ -28,7 +28,9 @@ enum class UpsampleStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kBadMu
 // more fraction bits than the input (Q15.16 -> Q(15-e).(16+e)); the knots are exact.
 // first/last (inclusive, upsampled indices): evaluate only the samples of the
 // knot intervals that touch that range (-1/-1: all); others are left as they are.
+// in_frac_bits (16..24): the input's fraction bits (scales the second-difference bound).
 [[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out,
-                                      int extra_bits = 0, int first = -1, int last = -1);
+                                      int extra_bits = 0, int first = -1, int last = -1,
+                                      int in_frac_bits = 16);
 
 }  // namespace fh

@@ -24,7 +24,9 @@ void arc_coefficients(int64_t t2, int64_t* a, int64_t* b) {
 
 }  // namespace
 
-BishopStatus integrate_bishop(const int32_t* k1, const int32_t* k2, int n, Vec3P* points) {
+BishopStatus integrate_bishop(const int32_t* k1, const int32_t* k2, int n, Vec3P* points,
+                              int frac_bits) {
+  if (frac_bits < 16 || frac_bits > 24) return BishopStatus::kBadFormat;
   if (n < 1) return BishopStatus::kTooFewSamples;
   if (n > kMaxShapeSamples) return BishopStatus::kTooManySamples;
   for (int i = 0; i < kMaxShapeSamples; ++i) {
@@ -70,8 +72,9 @@ BishopStatus integrate_bishop(const int32_t* k1, const int32_t* k2, int n, Vec3P
     for (int row = 0; row < 3; ++row) {
       for (int col = 0; col < 3; ++col) f[row][col] = g[row][col];
     }
-    points[i + 1] = {Pos{saturate32(shift_round(p[0], 16))}, Pos{saturate32(shift_round(p[1], 16))},
-                     Pos{saturate32(shift_round(p[2], 16))}};
+    const int s = 32 - frac_bits;
+    points[i + 1] = {Pos{saturate32(shift_round(p[0], s))}, Pos{saturate32(shift_round(p[1], s))},
+                     Pos{saturate32(shift_round(p[2], s))}};
   }
   return BishopStatus::kOk;
 }

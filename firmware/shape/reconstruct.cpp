@@ -17,7 +17,7 @@ const char* to_string(ShapeStatus s) {
 
 ShapeStatus reconstruct_shape(const int32_t (&wavelengths)[gen::kCores][gen::kGratings],
                               const bool (&valid)[gen::kCores][gen::kGratings], Vec3P* points,
-                              ShapeWorkspace* ws) {
+                              ShapeWorkspace* ws, int frac_bits) {
   GratingCurvature& g = ws->gratings;
   grating_curvature(wavelengths, valid, &g);
   // The reference's missing policy, in its order.
@@ -48,7 +48,7 @@ ShapeStatus reconstruct_shape(const int32_t (&wavelengths)[gen::kCores][gen::kGr
     ws->k1[i] = saturate32(shift_round(s1, 30));
     ws->k2[i] = saturate32(shift_round(s2, 30));
   }
-  if (integrate_bishop(ws->k1, ws->k2, gen::kShapePoints, points) != BishopStatus::kOk) {
+  if (integrate_bishop(ws->k1, ws->k2, gen::kShapePoints, points, frac_bits) != BishopStatus::kOk) {
     return ShapeStatus::kCurvatureTooLarge;
   }
   return ShapeStatus::kOk;

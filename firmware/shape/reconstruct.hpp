@@ -31,9 +31,11 @@ struct ShapeWorkspace {
   int32_t k2[gen::kShapePoints];
 };
 
-// points: gen::kShapePoints, fiber-local (sample 0 at the origin).
+// points: gen::kShapePoints, fiber-local (sample 0 at the origin), with
+// frac_bits fraction bits (integrate_bishop: 16 = Pos, 20 for registration).
 [[nodiscard]] ShapeStatus reconstruct_shape(
     const int32_t (&wavelengths)[gen::kCores][gen::kGratings],
-    const bool (&valid)[gen::kCores][gen::kGratings], Vec3P* points, ShapeWorkspace* ws);
+    const bool (&valid)[gen::kCores][gen::kGratings], Vec3P* points, ShapeWorkspace* ws,
+    int frac_bits = 16);
 
 }  // namespace fh

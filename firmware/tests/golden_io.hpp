@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "handmodel/forward.hpp"
+#include "ik/ik.hpp"
 
 namespace fh::test {
 
@@ -50,6 +51,27 @@ inline HandShapeQ get_shape(const uint8_t*& p) {
   for (Unit& e : shape.locator_fraction) e.raw = get<int32_t>(p);
   for (Pos& e : shape.locator_height) e.raw = get<int32_t>(p);
   return shape;
+}
+
+// ik.bin's fixed part after magic, version and count: the hand, the
+// placement, the fiber length and the reference's cold-start theta.
+struct IkHeader {
+  HandShapeQ shape;
+  HubPlacementQ placement;
+  int n_points;
+  double cold[kParameters];
+};
+
+inline IkHeader get_ik_header(const uint8_t*& p) {
+  IkHeader h{};
+  h.shape = get_shape(p);
+  for (auto& row : h.placement.r) {
+    for (Unit& e : row) e.raw = get<int32_t>(p);
+  }
+  for (Pos& e : h.placement.t) e.raw = get<int32_t>(p);
+  h.n_points = get<uint16_t>(p);
+  for (double& v : h.cold) v = get<double>(p);
+  return h;
 }
 
 }  // namespace fh::test

@@ -49,15 +49,10 @@ Golden load() {
   const uint8_t* p = g.blob.data() + 4;
   EXPECT_EQ(get<uint16_t>(p), 1);
   g.records = get<uint16_t>(p);
-  const fh::HandShapeQ shape = fh::test::get_shape(p);
-  fh::HubPlacementQ placement{};
-  for (auto& row : placement.r) {
-    for (fh::Unit& e : row) e.raw = get<int32_t>(p);
-  }
-  for (fh::Pos& e : placement.t) e.raw = get<int32_t>(p);
-  g.n_points = get<uint16_t>(p);
-  for (double& v : g.cold) v = get<double>(p);
-  fh::make_ik_model(shape, placement, &g.model);
+  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  g.n_points = h.n_points;
+  for (int q = 0; q < fh::kParameters; ++q) g.cold[q] = h.cold[q];
+  fh::make_ik_model(h.shape, h.placement, &g.model);
   g.first = p;
   return g;
 }

@@ -49,7 +49,6 @@ i32 points[n_points][3] (Q15.16 mm, fiber-local).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
 import struct
@@ -58,12 +57,20 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from fiberhand.glove import DIGITS, load_glove
 from fiberhand.fiberpath import root_for_placement
+from fiberhand.firmware.encode import (
+    placement_bytes,
+    rounded_placement,
+    rounded_shape,
+    shape_bytes,
+    theta_raw,
+    theta_value,
+)
+from fiberhand.glove import DIGITS, load_glove
 from fiberhand.handmodel import LOWER_LIMITS, UPPER_LIMITS, HandShape, forward, scale_hand
 from fiberhand.ik import solve_frame
-from fiberhand.reference import register_session
 from fiberhand.recording import Session
+from fiberhand.reference import register_session
 from fiberhand.registration import build_tunnel_tables, register_fiber
 from fiberhand.shape import reconstruct_shape
 from fiberhand.shape.bishop import integrate_bishop
@@ -148,30 +155,9 @@ def bishop_records(session: Session) -> list[bytes]:
     return out
 
 
-def _q(values: np.ndarray, bits: int) -> np.ndarray:
-    return np.round(np.asarray(values) * 2.0**bits).astype(np.int32)
-
-
 def _shape_block(shape: HandShape) -> tuple[bytes, HandShape]:
     """The firmware's HandShapeQ bytes, and the shape those rounded values describe."""
-    block = b"".join(a.astype("<i4").tobytes() for a in (
-        _q(shape.base_mm, 16), _q(shape.bone_mm, 16), _q(shape.thumb_rest_rotation, 30),
-        _q(shape.palm_centre_mm, 16), _q(shape.dorsum_mm, 16), _q(shape.locator_fraction, 30),
-        _q(shape.locator_height_mm, 16)))
-    exact = dataclasses.replace(
-        shape, base_mm=_q(shape.base_mm, 16) / 2.0**16, bone_mm=_q(shape.bone_mm, 16) / 2.0**16,
-        dorsum_mm=_q(shape.dorsum_mm, 16) / 2.0**16,
-        locator_fraction=_q(shape.locator_fraction, 30) / 2.0**30,
-        locator_height_mm=_q(shape.locator_height_mm, 16) / 2.0**16)
-    return block, exact
-
-
-def _theta_raw(theta: np.ndarray) -> np.ndarray:
-    return np.concatenate([_q(theta[0:3], 28), _q(theta[3:6], 16), _q(theta[6:], 28)])
-
-
-def _theta_value(raw: np.ndarray) -> np.ndarray:
-    return np.concatenate([raw[0:3] / 2.0**28, raw[3:6] / 2.0**16, raw[6:] / 2.0**28])
+    return shape_bytes(shape), rounded_shape(shape)
 
 
 def fk_records() -> tuple[bytes, list[bytes]]:
@@ -185,8 +171,8 @@ def fk_records() -> tuple[bytes, list[bytes]]:
         theta[6:] = lo + (hi - lo) * rng.uniform(size=22)
         theta[0:3] = rng.uniform(-np.pi, np.pi, 3)
         theta[3:6] = rng.uniform(-300.0, 300.0, 3)
-        raw = _theta_raw(theta)
-        pose = forward(exact, _theta_value(raw))
+        raw = theta_raw(theta)
+        pose = forward(exact, theta_value(raw))
         out.append(raw.astype("<i4").tobytes() + pose.landmarks.astype("<f8").tobytes()
                    + pose.locators.astype("<f8").tobytes()
                    + pose.joint_axes.astype("<f8").tobytes()
@@ -208,14 +194,12 @@ def ik_records(session: Session) -> tuple[bytes, list[bytes]]:
     meta = session.metadata
     block, exact = _shape_block(scale_hand(meta.hand_length_mm, meta.hand_breadth_mm))
     nominal = glove.hub.placement
-    r_q, t_q = _q(nominal.rotation, 30), _q(nominal.translation_mm, 16)
-    placement = dataclasses.replace(nominal, rotation=r_q / 2.0**30, translation_mm=t_q / 2.0**16)
+    placement = rounded_placement(nominal)
     cold = root_for_placement(placement)
     registered = register_session(session, glove.fiber, build_tunnel_tables(glove, 3))
     rng = np.random.default_rng(SEED)
     n = glove.fiber.n_points
-    head = (block + r_q.astype("<i4").tobytes() + t_q.astype("<i4").tobytes()
-            + struct.pack("<H", n) + cold.astype("<f8").tobytes())
+    head = block + placement_bytes(placement) + struct.pack("<H", n) + cold.astype("<f8").tobytes()
     out = []
     previous: np.ndarray | None = None
     for g in range(registered.t_ns.size):
@@ -226,12 +210,12 @@ def ik_records(session: Session) -> tuple[bytes, list[bytes]]:
         if not raw_fibers:
             continue
         cold_start = previous is None or g % IK_COLD_EVERY == 0
-        initial_raw = _theta_raw(cold if cold_start else previous)
+        initial_raw = theta_raw(cold if cold_start or previous is None else previous)
         previous_raw = np.zeros(28, dtype=np.int32) if cold_start else initial_raw
         fibers = {d: raw_fibers[d] / Q16 if d in raw_fibers else None for d in DIGITS}
         result = solve_frame(exact, fibers, placement=placement,
-                             initial=_theta_value(initial_raw),
-                             previous=None if cold_start else _theta_value(previous_raw),
+                             initial=theta_value(initial_raw),
+                             previous=None if cold_start else theta_value(previous_raw),
                              gap_s=None if cold_start else 1.0 / 60.0)
         previous = result.theta
         mask = sum(1 << i for i, d in enumerate(DIGITS) if d in raw_fibers)

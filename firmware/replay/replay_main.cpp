@@ -1,0 +1,153 @@
+// fh_replay: the x86 firmware pipeline over a recorded session.
+//
+// The host (`fiberhand replay`, host/fiberhand/firmware/replay.py) reads the
+// MCAP recording and writes its wavelength frames to stdin; fh_replay runs
+// each through fh::Pipeline and writes one pose record per frame to stdout.
+// Little-endian, layout version 1:
+//
+//   stdin:  "FHRP" u16 version; the hand shape (HandShapeQ field order, i32);
+//           the hub placement (i32 R[9] Q1.30, i32 t[3] Q15.16); per digit
+//           u32 length + a tunnel table (FHTT); then per frame i64 t_ns,
+//           u8 present mask, i32 wavelengths[5][3][26] (pm x 2^8),
+//           u8 valid[5][3][26], to end of file.
+//   stdout: "FHPO" u16 version; per frame i64 t_ns, u8 solved, u8 converged,
+//           u8 iterations, u8 status[5], u8 detail[5], i16 start_index[5],
+//           i32 digit_rms[5] (Q15.16 mm), i32 theta[28], i32 landmarks[21][3].
+//
+// A malformed header or a truncated frame ends the run with a message on
+// stderr and exit code 2; the frames before it are written.
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+
+#include "pipeline/pipeline.hpp"
+
+namespace {
+
+constexpr uint16_t kVersion = 1;
+constexpr size_t kMaxTableBytes = 96 + 16 * fh::kMaxTemplatePoints + 4;
+
+uint8_t g_tables[fh::kDigits][kMaxTableBytes];
+
+bool read_exact(void* dst, size_t n) { return std::fread(dst, 1, n, stdin) == n; }
+
+template <typename T>
+bool read_value(T* v) {
+  return read_exact(v, sizeof *v);
+}
+
+template <typename T>
+void write_value(const T& v) {
+  std::fwrite(&v, sizeof v, 1, stdout);
+}
+
+int fail(const char* what) {
+  std::fprintf(stderr, "fh_replay: %s\n", what);
+  return 2;
+}
+
+bool read_vec(fh::Vec3P* v) {
+  return read_value(&v->x.raw) && read_value(&v->y.raw) && read_value(&v->z.raw);
+}
+
+bool read_shape(fh::HandShapeQ* s) {
+  bool ok = true;
+  for (auto& b : s->base) ok = ok && read_vec(&b);
+  for (auto& d : s->bone) {
+    for (fh::Pos& b : d) ok = ok && read_value(&b.raw);
+  }
+  for (auto& row : s->thumb_rest) {
+    for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
+  }
+  ok = ok && read_vec(&s->palm_centre) && read_vec(&s->dorsum);
+  for (fh::Unit& e : s->locator_fraction) ok = ok && read_value(&e.raw);
+  for (fh::Pos& e : s->locator_height) ok = ok && read_value(&e.raw);
+  return ok;
+}
+
+// 0: a frame read; 1: clean end of input; -1: truncated.
+int read_frame(fh::WavelengthFrame* f) {
+  if (std::fread(&f->t_ns, sizeof f->t_ns, 1, stdin) != 1) return std::feof(stdin) ? 1 : -1;
+  if (!read_value(&f->present) || !read_exact(f->wavelengths, sizeof f->wavelengths)) return -1;
+  uint8_t valid[fh::kDigits][fh::gen::kCores][fh::gen::kGratings];
+  if (!read_exact(valid, sizeof valid)) return -1;
+  for (int d = 0; d < fh::kDigits; ++d) {
+    for (int c = 0; c < fh::gen::kCores; ++c) {
+      for (int g = 0; g < fh::gen::kGratings; ++g) f->valid[d][c][g] = valid[d][c][g] != 0;
+    }
+  }
+  return 0;
+}
+
+void write_pose(const fh::PoseFrame& p) {
+  write_value(p.t_ns);
+  write_value(static_cast<uint8_t>(p.solved));
+  write_value(static_cast<uint8_t>(p.converged));
+  write_value(p.iterations);
+  for (fh::DigitStatus s : p.status) write_value(static_cast<uint8_t>(s));
+  for (uint8_t d : p.detail) write_value(d);
+  for (int16_t s : p.start_index) write_value(s);
+  for (fh::Pos r : p.digit_rms) write_value(r.raw);
+  for (int32_t t : p.theta) write_value(t);
+  for (const fh::Vec3P& l : p.landmarks) {
+    write_value(l.x.raw);
+    write_value(l.y.raw);
+    write_value(l.z.raw);
+  }
+}
+
+// Static: the pipeline's workspaces are ~60 KB, as on the MCU (no big stack).
+fh::IkModel g_model;
+fh::WavelengthFrame g_frame;
+fh::PoseFrame g_pose;
+
+}  // namespace
+
+int main() {
+  char magic[4];
+  uint16_t version = 0;
+  if (!read_exact(magic, 4) || std::memcmp(magic, "FHRP", 4) != 0) return fail("input is not an FHRP stream");
+  if (!read_value(&version) || version != kVersion) return fail("unsupported FHRP version");
+  fh::HandShapeQ shape{};
+  fh::HubPlacementQ placement{};
+  bool ok = read_shape(&shape);
+  for (auto& row : placement.r) {
+    for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
+  }
+  for (fh::Pos& e : placement.t) ok = ok && read_value(&e.raw);
+  if (!ok) return fail("truncated header (shape or placement)");
+  fh::TunnelTableView tables[fh::kDigits];
+  for (int d = 0; d < fh::kDigits; ++d) {
+    uint32_t n = 0;
+    if (!read_value(&n) || n > kMaxTableBytes || !read_exact(g_tables[d], n)) {
+      return fail("truncated or oversized tunnel table");
+    }
+    const fh::TableStatus st = fh::parse_tunnel_table(g_tables[d], n, &tables[d]);
+    if (st != fh::TableStatus::kOk) {
+      std::fprintf(stderr, "fh_replay: tunnel table %d: %s\n", d, fh::to_string(st));
+      return 2;
+    }
+    if (tables[d].digit != d) return fail("tunnel tables out of digit order");
+  }
+  fh::make_ik_model(shape, placement, &g_model);
+  static fh::Pipeline pipeline(tables, g_model);
+  std::fwrite("FHPO", 1, 4, stdout);
+  write_value(kVersion);
+  for (;;) {
+    const int r = read_frame(&g_frame);
+    if (r == 1) break;
+    if (r < 0) {
+      std::fflush(stdout);
+      return fail("truncated frame");
+    }
+    pipeline.process(g_frame, &g_pose);
+    write_pose(g_pose);
+  }
+  const fh::PipelineCounters& c = pipeline.counters();
+  std::fprintf(stderr,
+               "fh_replay: %u frames, %u solved, %u not converged, %u digits missing, "
+               "%u shape failures, %u registration failures, %u time steps backwards\n",
+               c.frames, c.solved, c.not_converged, c.digits_missing, c.shape_failures,
+               c.registration_failures, c.time_backwards);
+  return std::fflush(stdout) == 0 ? 0 : fail("writing the poses failed");
+}

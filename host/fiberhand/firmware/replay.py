@@ -1,0 +1,168 @@
+"""Run the x86 firmware build over a recorded session (``fh_replay``, firmware/replay/).
+
+`replay_session` writes the session's wavelength frames, with the hand,
+the hub placement and the tunnel tables, to ``fh_replay``'s stdin in the
+FHRP layout (documented in firmware/replay/replay_main.cpp) and parses the
+FHPO pose records it writes back: the firmware's answer frame by frame,
+for `fiberhand.firmware.fidelity` to hold against the float reference.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import struct
+import subprocess
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fiberhand.firmware.encode import (
+    POS_BITS,
+    WAVELENGTH_BITS,
+    placement_bytes,
+    shape_bytes,
+    theta_value,
+)
+from fiberhand.glove import DIGITS, HubPlacement
+from fiberhand.handmodel import HandShape
+from fiberhand.recording import Session
+from fiberhand.registration import TunnelTable
+
+FloatArray = NDArray[np.float64]
+REPO = Path(__file__).resolve().parents[3]
+#: Where `make test-firmware` builds it; FIBERHAND_FW_REPLAY overrides.
+DEFAULT_BINARY = REPO / "build" / "firmware-host" / "fh_replay"
+LAYOUT_VERSION = 1
+#: Firmware DigitStatus values (firmware/pipeline/pipeline.hpp), in order.
+DIGIT_STATUS = ("ok", "fiber_missing", "shape_failed", "registration_failed", "not_converged")
+
+_N_DIGITS, _N_CORES, _N_GRATINGS = 5, 3, 26
+_FRAME_DTYPE = np.dtype([
+    ("t_ns", "<i8"), ("present", "u1"),
+    ("wavelengths", "<i4", (_N_DIGITS, _N_CORES, _N_GRATINGS)),
+    ("valid", "u1", (_N_DIGITS, _N_CORES, _N_GRATINGS)),
+])
+_POSE_DTYPE = np.dtype([
+    ("t_ns", "<i8"), ("solved", "u1"), ("converged", "u1"), ("iterations", "u1"),
+    ("status", "u1", (_N_DIGITS,)), ("detail", "u1", (_N_DIGITS,)),
+    ("start_index", "<i2", (_N_DIGITS,)), ("digit_rms", "<i4", (_N_DIGITS,)),
+    ("theta", "<i4", (28,)), ("landmarks", "<i4", (21, 3)),
+])
+
+
+class ReplayError(RuntimeError):
+    """fh_replay is missing, refused its input or stopped early."""
+
+
+@dataclass(frozen=True)
+class FirmwarePoses:
+    """The firmware's output per glove frame (G frames), hub frame.
+
+    ``status`` (G, 5) indices into DIGIT_STATUS; ``start_index`` (G, 5)
+    upsampled registration start (-1 where none); ``theta`` (G, 28) rad/mm
+    and ``landmarks_mm`` (G, 21, 3) as the firmware holds them (the
+    previous pose where ``solved`` is False); ``seconds``: wall time of the
+    run; ``log``: fh_replay's closing line (its counters).
+    """
+
+    t_ns: NDArray[np.int64]
+    solved: NDArray[np.bool_]
+    converged: NDArray[np.bool_]
+    iterations: NDArray[np.int64]
+    status: NDArray[np.uint8]
+    start_index: NDArray[np.int64]
+    digit_rms_mm: FloatArray
+    theta: FloatArray
+    landmarks_mm: FloatArray
+    seconds: float
+    log: str
+
+
+def replay_binary() -> Path:
+    """The fh_replay executable, or ReplayError saying how to build it."""
+    override = os.environ.get("FIBERHAND_FW_REPLAY")
+    path = Path(override) if override else DEFAULT_BINARY
+    if not path.is_file() or not os.access(path, os.X_OK):
+        found = shutil.which("fh_replay") if not override else None
+        if found:
+            return Path(found)
+        raise ReplayError(f"fh_replay not found at {path}; build the firmware with "
+                          "`make test-firmware` (or set FIBERHAND_FW_REPLAY)")
+    return path
+
+
+def encode_frames(session: Session) -> bytes:
+    """The session's wavelength frames in the FHRP frame layout."""
+    frames = np.flatnonzero(session.has_wavelengths)
+    out = np.zeros(frames.size, dtype=_FRAME_DTYPE)
+    out["t_ns"] = session.t_ns[frames]
+    present = session.wavelengths_present[frames]  # (G, 5)
+    out["present"] = (present * (1 << np.arange(_N_DIGITS))).sum(axis=1)
+    valid = session.valid[frames].transpose(0, 1, 3, 2)  # (G, 5, cores, gratings)
+    wl = session.wavelengths_pm[frames].transpose(0, 1, 3, 2)
+    q = np.where(valid, np.round(np.nan_to_num(wl) * 2.0**WAVELENGTH_BITS), 0.0)
+    out["wavelengths"] = q.astype(np.int32)
+    out["valid"] = valid.astype(np.uint8)
+    return out.tobytes()
+
+
+def encode_stream(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
+                  placement: HubPlacement) -> bytes:
+    head = b"FHRP" + struct.pack("<H", LAYOUT_VERSION) + shape_bytes(shape)
+    head += placement_bytes(placement)
+    for digit in DIGITS:
+        blob = tables[digit].to_bytes()
+        head += struct.pack("<I", len(blob)) + blob
+    return head + encode_frames(session)
+
+
+def decode_poses(data: bytes) -> NDArray[np.void]:
+    if data[:4] != b"FHPO" or len(data) < 6:
+        raise ReplayError("fh_replay wrote no FHPO header")
+    (version,) = struct.unpack_from("<H", data, 4)
+    if version != LAYOUT_VERSION:
+        raise ReplayError(f"fh_replay wrote layout version {version}, expected {LAYOUT_VERSION}")
+    body = data[6:]
+    if len(body) % _POSE_DTYPE.itemsize:
+        raise ReplayError("fh_replay's output ends inside a pose record")
+    return np.frombuffer(body, dtype=_POSE_DTYPE)
+
+
+def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
+                   placement: HubPlacement, binary: Path | None = None) -> FirmwarePoses:
+    """Every wavelength frame of ``session`` through the x86 firmware pipeline.
+
+    Raises ReplayError when fh_replay is missing, exits non-zero or returns
+    a different number of frames than it was given.
+    """
+    exe = binary or replay_binary()
+    stream = encode_stream(session, tables, shape, placement)
+    n_frames = int(np.count_nonzero(session.has_wavelengths))
+    started = time.perf_counter()
+    proc = subprocess.run([str(exe)], input=stream, capture_output=True, check=False)
+    seconds = time.perf_counter() - started
+    log = proc.stderr.decode("utf-8", "replace").strip()
+    if proc.returncode != 0:
+        raise ReplayError(f"fh_replay exited with {proc.returncode}: {log}")
+    rec = decode_poses(proc.stdout)
+    if rec.size != n_frames:
+        raise ReplayError(f"fh_replay returned {rec.size} poses for {n_frames} frames")
+    scale = 2.0**-POS_BITS
+    return FirmwarePoses(
+        t_ns=rec["t_ns"].astype(np.int64),
+        solved=rec["solved"].astype(bool),
+        converged=rec["converged"].astype(bool),
+        iterations=rec["iterations"].astype(np.int64),
+        status=rec["status"].copy(),
+        start_index=rec["start_index"].astype(np.int64),
+        digit_rms_mm=rec["digit_rms"] * scale,
+        theta=theta_value(rec["theta"]),
+        landmarks_mm=rec["landmarks"] * scale,
+        seconds=seconds,
+        log=log.splitlines()[-1] if log else "",
+    )

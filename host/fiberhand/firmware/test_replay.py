@@ -1,0 +1,139 @@
+"""The x86 firmware (fh_replay) over a simulated session, against the float reference."""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fiberhand.firmware import (
+    FINGERTIPS,
+    ReplayError,
+    compare,
+    fingertip_differences,
+    replay_binary,
+    replay_session,
+)
+from fiberhand.firmware.encode import (
+    quantize,
+    rounded_placement,
+    rounded_shape,
+    theta_raw,
+    theta_value,
+)
+from fiberhand.firmware.replay import FirmwarePoses, decode_poses, encode_stream
+from fiberhand.glove import HubPlacement, load_glove
+from fiberhand.handmodel import HandShape, scale_hand
+from fiberhand.recording import Session
+from fiberhand.reference import (
+    PosedSession,
+    RegisteredSession,
+    calibrate_placement,
+    register_session,
+    solve_session,
+)
+from fiberhand.registration import build_tunnel_tables
+from fiberhand.simulator._synthetic import short_session
+from fiberhand.simulator.sensor import ErrorModel
+
+GLOVE = load_glove()
+TABLES = build_tunnel_tables(GLOVE, 3)
+AFTERMATH_FRAMES = 10
+
+
+@dataclass(frozen=True)
+class Replayed:
+    session: Session
+    shape: HandShape
+    placement: HubPlacement
+    registered: RegisteredSession
+    reference: PosedSession
+    firmware: FirmwarePoses
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory: pytest.TempPathFactory) -> Replayed:
+    path = tmp_path_factory.mktemp("replay") / "s.mcap"
+    _, session = short_session(path, ErrorModel(), 3.0, 11)
+    meta = session.metadata
+    shape = rounded_shape(scale_hand(meta.hand_length_mm, meta.hand_breadth_mm))
+    registered = register_session(session, GLOVE.fiber, TABLES)
+    placement = rounded_placement(calibrate_placement(registered, shape, GLOVE.hub.placement))
+    reference = solve_session(registered, shape, placement)
+    firmware = replay_session(session, TABLES, shape, placement)
+    return Replayed(session, shape, placement, registered, reference, firmware)
+
+
+def test_firmware_follows_the_float_reference(replayed: Replayed) -> None:
+    registered, reference, firmware = replayed.registered, replayed.reference, replayed.firmware
+    fid = compare(registered, reference, firmware, multiplier=3)
+    n = registered.t_ns.size  # glove frames (the stream has gaps)
+    assert fid.frames_compared == n > 100
+    assert fid.solved_disagreements == 0
+    # A start index may flip where two placements' misfits tie to ~1e-5 (the
+    # issue's one excuse); the 10,000-frame figure is `make demo`'s. Here at
+    # most one, and away from its aftermath (the previous-frame term carries
+    # it for a few frames) the tips agree to micrometres.
+    ref_index = np.where(registered.ok, np.round(registered.start_index_mm * 3), -1)
+    flips = np.flatnonzero(np.any(ref_index != firmware.start_index, axis=1))
+    assert flips.size <= 1
+    calm = np.ones(n, dtype=bool)
+    for g in flips:
+        calm[g : g + AFTERMATH_FRAMES] = False
+    diffs = fingertip_differences(reference, firmware)[calm]
+    assert np.percentile(diffs, 99) <= 0.01
+    assert diffs.max() <= 0.1
+    assert fid.fingertip_diff_mm_max <= (1.0 if flips.size else 0.1)
+    # Not a vacuous agreement: the tips move by centimetres over the session.
+    tips = reference.landmarks_mm[:, list(FINGERTIPS)]
+    assert np.ptp(tips, axis=0).max() > 10.0
+    assert f"{n} frames, {n} solved" in firmware.log
+
+
+def test_corrupted_table_is_refused_in_words(replayed: Replayed) -> None:
+    session, shape, placement = replayed.session, replayed.shape, replayed.placement
+    stream = bytearray(encode_stream(session, TABLES, shape, placement))
+    stream[6 + 73 * 4 + 48 + 4 + 200] ^= 0x01  # a byte inside the thumb's table
+    proc = subprocess.run([str(replay_binary())], input=bytes(stream), capture_output=True,
+                          check=False)
+    assert proc.returncode == 2
+    assert b"tunnel table 0" in proc.stderr and b"CRC" in proc.stderr
+
+
+def test_truncated_input_keeps_the_frames_before_it(replayed: Replayed) -> None:
+    session, shape, placement = replayed.session, replayed.shape, replayed.placement
+    stream = encode_stream(session, TABLES, shape, placement)
+    frame_bytes = 8 + 1 + 5 * 3 * 26 * 4 + 5 * 3 * 26
+    header = len(stream) - int(session.has_wavelengths.sum()) * frame_bytes
+    cut = header + 9 * frame_bytes + 100  # 9 whole frames and part of the 10th
+    proc = subprocess.run([str(replay_binary())], input=stream[:cut], capture_output=True,
+                          check=False)
+    assert proc.returncode == 2 and b"truncated frame" in proc.stderr
+    assert decode_poses(proc.stdout).size == 9
+
+
+def test_not_an_fhrp_stream() -> None:
+    proc = subprocess.run([str(replay_binary())], input=b"MCAP0\r\n", capture_output=True,
+                          check=False)
+    assert proc.returncode == 2 and b"not an FHRP stream" in proc.stderr
+
+
+def test_missing_binary_says_how_to_build_it(monkeypatch: pytest.MonkeyPatch,
+                                             tmp_path: Path) -> None:
+    monkeypatch.setenv("FIBERHAND_FW_REPLAY", str(tmp_path / "nope"))
+    with pytest.raises(ReplayError, match="make test-firmware"):
+        replay_binary()
+
+
+def test_theta_encoding_round_trips_to_the_formats_resolution() -> None:
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(-3.0, 3.0, 28)
+    theta[3:6] = rng.uniform(-500.0, 500.0, 3)
+    back = theta_value(theta_raw(theta))
+    assert np.all(np.abs(back[3:6] - theta[3:6]) <= 0.5 / 2**16)
+    assert np.all(np.abs(np.delete(back - theta, [3, 4, 5])) <= 0.5 / 2**28)
+    with pytest.raises(ValueError, match="out of range"):
+        quantize([40000.0], 16)
