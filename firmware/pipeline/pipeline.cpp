@@ -49,6 +49,7 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
   IkFibers fibers;
   fibers.n = gen::kShapePoints;
   for (int d = 0; d < kDigits; ++d) {
+    registered_[d] = false;
     out->start_index[d] = -1;
     out->detail[d] = 0;
     out->digit_rms[d] = Pos{};
@@ -92,6 +93,7 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
     }
     apply_transform(reg.transform, local_, gen::kShapePoints, fibers_[d]);
     fibers.points[d] = fibers_[d];
+    registered_[d] = true;
     out->start_index[d] = static_cast<int16_t>(reg.start_index);
     out->status[d] = DigitStatus::kOk;
   }

@@ -70,6 +70,8 @@ class Pipeline {
   void reset();
   const PipelineCounters& counters() const { return counters_; }
   const FiberTracker& tracker(int digit) const { return trackers_[digit]; }
+  // The last frame's registered fiber of a digit (hub frame), or nullptr.
+  const Vec3P* fiber(int digit) const { return registered_[digit] ? fibers_[digit] : nullptr; }
 
  private:
   FiberTracker trackers_[kDigits];
@@ -80,6 +82,7 @@ class Pipeline {
   Vec3P fine_[gen::kShapePoints];   // fiber-local, Q11.20 (registration's curvature)
   Vec3P local_[gen::kShapePoints];  // the same in Q15.16
   Vec3P fibers_[kDigits][gen::kShapePoints];
+  bool registered_[kDigits] = {};
   int32_t previous_[kParameters];
   bool has_previous_ = false;
   int64_t previous_t_ns_ = 0;

@@ -10,9 +10,11 @@
 //           u32 length + a tunnel table (FHTT); then per frame i64 t_ns,
 //           u8 present mask, i32 wavelengths[5][3][26] (pm x 2^8),
 //           u8 valid[5][3][26], to end of file.
-//   stdout: "FHPO" u16 version; per frame i64 t_ns, u8 solved, u8 converged,
-//           u8 iterations, u8 status[5], u8 detail[5], i16 start_index[5],
-//           i32 digit_rms[5] (Q15.16 mm), i32 theta[28], i32 landmarks[21][3].
+//   stdout: "FHPO" u16 version, u8 flags (bit 0: fibers); per frame i64 t_ns,
+//           u8 solved, u8 converged, u8 iterations, u8 status[5], u8 detail[5],
+//           i16 start_index[5], i32 digit_rms[5] (Q15.16 mm), i32 theta[28],
+//           i32 landmarks[21][3], and with --fibers i32 fibers[5][251][3] (the
+//           registered fibers in the hub frame, Q15.16 mm; 0 where none).
 //
 // A malformed header or a truncated frame ends the run with a message on
 // stderr and exit code 2; the frames before it are written.
@@ -21,6 +23,7 @@
 #include <cstring>
 
 #include "pipeline/pipeline.hpp"
+#include "shape/reconstruct.hpp"
 
 namespace {
 
@@ -103,7 +106,16 @@ fh::PoseFrame g_pose;
 
 }  // namespace
 
-int main() {
+int main(int argc, char** argv) {
+  bool with_fibers = false;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--fibers") == 0) {
+      with_fibers = true;
+    } else {
+      std::fprintf(stderr, "usage: fh_replay [--fibers] < FHRP stream > FHPO poses\n");
+      return 2;
+    }
+  }
   char magic[4];
   uint16_t version = 0;
   if (!read_exact(magic, 4) || std::memcmp(magic, "FHRP", 4) != 0) return fail("input is not an FHRP stream");
@@ -133,6 +145,7 @@ int main() {
   static fh::Pipeline pipeline(tables, g_model);
   std::fwrite("FHPO", 1, 4, stdout);
   write_value(kVersion);
+  write_value(static_cast<uint8_t>(with_fibers ? 1 : 0));
   for (;;) {
     const int r = read_frame(&g_frame);
     if (r == 1) break;
@@ -142,6 +155,17 @@ int main() {
     }
     pipeline.process(g_frame, &g_pose);
     write_pose(g_pose);
+    if (with_fibers) {
+      for (int d = 0; d < fh::kDigits; ++d) {
+        const fh::Vec3P* f = pipeline.fiber(d);
+        for (int i = 0; i < fh::gen::kShapePoints; ++i) {
+          const fh::Vec3P p = f != nullptr ? f[i] : fh::Vec3P{};
+          write_value(p.x.raw);
+          write_value(p.y.raw);
+          write_value(p.z.raw);
+        }
+      }
+    }
   }
   const fh::PipelineCounters& c = pipeline.counters();
   std::fprintf(stderr,

@@ -11,8 +11,11 @@
    session's range-of-motion recording (``alignment_session``): its
    registered fibers against the loop markers in the hub frame.
 4. Aligned pass: the same as 2 on the aligned tables, against the same
-   mocap references.
-5. Tables I and II (base and aligned), ``summary.json`` and the plots.
+   mocap references; and every recording replayed through the x86
+   firmware (`replay_session`, ``fh_replay``) with the same tables, hand
+   and placement, scored the same way and compared with the reference
+   frame by frame (`fiberhand.firmware.fidelity`).
+5. Tables I and II (base, aligned, firmware), ``summary.json`` and the plots.
 
 Only the recordings cross between stages: the glove side reads wavelength
 frames, the evaluation reads mocap frames; the simulator's truth is used
@@ -42,6 +45,7 @@ from fiberhand.evaluation import (
     score_session,
     session_reference,
 )
+from fiberhand.firmware import fingertip_differences, replay_session
 from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
 from fiberhand.handmodel import scale_hand
 from fiberhand.parallel import ProgressFn, advancer, run_tasks
@@ -77,6 +81,20 @@ class DemoConfig:
 
 
 @dataclass(frozen=True)
+class _FirmwareRun:
+    """One recording through the x86 firmware, scored and held against the reference."""
+
+    scores: SessionScores
+    tip_diffs_mm: FloatArray  # (frames both solved, 5)
+    index_agree: int  # fiber-frames registered at the same start index
+    index_compared: int  # fiber-frames registered by either side
+    solved_disagreements: int
+    not_converged: int
+    seconds: float
+    frames: int
+
+
+@dataclass(frozen=True)
 class _Recorded:
     """One recording's outcome in one condition (what a pass returns per recording)."""
 
@@ -92,6 +110,7 @@ class _Recorded:
     register_ms_per_frame: float
     ik_ms_per_frame: float
     glove_frames: int
+    firmware: _FirmwareRun | None
 
 
 @dataclass(frozen=True)
@@ -109,7 +128,7 @@ def _paths(folder: Path, subject: int, session: int) -> dict[str, Path]:
 def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
                   tables: Mapping[str, TunnelTable],
                   references: Mapping[str, SessionReference] | None,
-                  want_alignment: bool) -> _SessionPass:
+                  want_alignment: bool, firmware: bool) -> _SessionPass:
     """Task: both recordings of one don in one condition (module docstring, step 2/4)."""
     recs = {p: read_session(path) for p, path in _paths(folder, subject, session).items()}
     meta = recs["range_of_motion"].metadata
@@ -131,6 +150,8 @@ def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
                                     progress=advancer(REFERENCE_WEIGHT))
         refs[stem] = ref
         scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
+        fw = _firmware_run(session_data, tables, shape, placement, reg, posed, ref,
+                           multiplier=next(iter(tables.values())).multiplier) if firmware else None
         n_g = max(reg.t_ns.size, 1)
         out.append(_Recorded(
             stem, subject, session, phase, scores,
@@ -138,10 +159,50 @@ def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
             [float(x) for x in reg.shape_failed.mean(axis=0)],
             float(posed.iterations[np.isfinite(posed.theta[:, 0])].mean()),
             float(posed.converged.mean()), 1e3 * reg.seconds / n_g, 1e3 * posed.seconds / n_g,
-            int(reg.t_ns.size)))
+            int(reg.t_ns.size), fw))
         if want_alignment and phase == "range_of_motion":
             frames = _alignment_frames(reg, ref)
     return _SessionPass(out, refs, placement, frames)
+
+
+def _firmware_run(session: Any, tables: Mapping[str, TunnelTable], shape: Any,
+                  placement: HubPlacement, reg: Any, posed: Any, ref: SessionReference,
+                  multiplier: int) -> _FirmwareRun:
+    fw = replay_session(session, tables, shape, placement, fibers=True)
+    assert fw.fibers_mm is not None
+    scores = score_session(ref, fw.t_ns, fw.fibers_mm, fw.fibers_ok, fw.solved_landmarks_mm)
+    ref_index = np.where(reg.ok, np.round(reg.start_index_mm * multiplier), -1)
+    either = reg.ok | fw.fibers_ok
+    agree = reg.ok & fw.fibers_ok & (ref_index == fw.start_index)
+    ref_solved = np.all(np.isfinite(posed.theta), axis=1)
+    return _FirmwareRun(scores, fingertip_differences(posed, fw), int(agree.sum()),
+                        int(either.sum()), int(np.count_nonzero(ref_solved != fw.solved)),
+                        int(np.count_nonzero(fw.solved & ~fw.converged)), fw.seconds,
+                        int(fw.t_ns.size))
+
+
+def _fidelity_summary(passes: Sequence[_SessionPass]) -> dict[str, Any]:
+    runs = [r.firmware for sp in passes for r in sp.recordings if r.firmware is not None]
+    diffs = np.concatenate([r.tip_diffs_mm.reshape(-1) for r in runs])
+    compared = sum(r.index_compared for r in runs)
+    return {
+        "against": "the float reference on the aligned tables, the same hand and placement",
+        "frames_compared": int(sum(r.tip_diffs_mm.shape[0] for r in runs)),
+        "fingertip_diff_mm_p50": float(np.percentile(diffs, 50)),
+        "fingertip_diff_mm_p99": float(np.percentile(diffs, 99)),
+        "fingertip_diff_mm_max": float(diffs.max()),
+        "fiber_frames_compared": compared,
+        "registration_index_agreement": sum(r.index_agree for r in runs) / max(compared, 1),
+        "solved_disagreements": sum(r.solved_disagreements for r in runs),
+    }
+
+
+def _firmware_timing(passes: Sequence[_SessionPass]) -> dict[str, Any]:
+    runs = [r.firmware for sp in passes for r in sp.recordings if r.firmware is not None]
+    frames = sum(r.frames for r in runs)
+    return {"glove_frames": frames,
+            "x86_replay_us_per_frame": 1e6 * sum(r.seconds for r in runs) / max(frames, 1),
+            "not_converged_fraction": sum(r.not_converged for r in runs) / max(frames, 1)}
 
 
 def _alignment_frames(reg: Any, ref: SessionReference) -> list[AlignmentFrame]:
@@ -159,10 +220,10 @@ def _alignment_frames(reg: Any, ref: SessionReference) -> list[AlignmentFrame]:
 
 def _pass(folder: Path, config: DemoConfig, glove: Glove, tables: Mapping[str, TunnelTable],
           references: Mapping[str, SessionReference] | None, total: int,
-          progress: ProgressFn | None) -> list[_SessionPass]:
+          progress: ProgressFn | None, firmware: bool = False) -> list[_SessionPass]:
     ds = config.dataset
-    tasks = [(folder, s, k, glove, tables, references, (s, k) == config.alignment_session)
-             for s in range(ds.n_subjects) for k in range(ds.n_sessions)]
+    tasks = [(folder, s, k, glove, tables, references, (s, k) == config.alignment_session,
+              firmware) for s in range(ds.n_subjects) for k in range(ds.n_sessions)]
     return run_tasks(_session_pass, tasks, total=total, workers=config.workers,
                      progress=progress)
 
@@ -233,9 +294,13 @@ def _table(passes: Mapping[str, list[_SessionPass]]) -> EvaluationTable:
         for sp in results:
             for rec in sp.recordings:
                 s = rec.scores
-                for g in range(s.t_ns.size):
-                    table.add(condition, rec.phase, s.fiber_to_marker_mm[g], s.mkpe_mm[g],
-                              s.fmkpe_mm[g], s.per_finger_tip_mm[g])
+                scored = [(condition, s)]
+                if condition == "aligned" and rec.firmware is not None:
+                    scored.append(("firmware", rec.firmware.scores))
+                for cond, sc in scored:
+                    for g in range(sc.t_ns.size):
+                        table.add(cond, rec.phase, sc.fiber_to_marker_mm[g], sc.mkpe_mm[g],
+                                  sc.fmkpe_mm[g], sc.per_finger_tip_mm[g])
     return table
 
 
@@ -256,7 +321,18 @@ def _recording_summary(rec: _Recorded) -> dict[str, Any]:
         "ik_converged_fraction": rec.ik_converged_fraction,
         "register_ms_per_frame": rec.register_ms_per_frame,
         "ik_ms_per_frame": rec.ik_ms_per_frame,
+        **({"firmware": _firmware_recording(rec.firmware)} if rec.firmware is not None else {}),
     }
+
+
+def _firmware_recording(fw: _FirmwareRun) -> dict[str, Any]:
+    s = fw.scores
+    fmkpe = float(np.nanmean(s.fmkpe_mm)) if np.isfinite(s.fmkpe_mm).any() else None
+    d = fw.tip_diffs_mm
+    return {"fmkpe_mm": fmkpe,
+            "fingertip_diff_mm_max": float(d.max()) if d.size else None,
+            "registration_index_agreement": fw.index_agree / max(fw.index_compared, 1),
+            "x86_replay_us_per_frame": 1e6 * fw.seconds / max(fw.frames, 1)}
 
 
 @dataclass(frozen=True)
@@ -299,7 +375,7 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     aligned_tables = build_tunnel_tables(g, cfg.multiplier, alignment={
         d: tr for d, tr in alignment.transforms.items() if accepted[d]})
     aligned = _pass(sessions, cfg, g, aligned_tables, refs, 2 * glove_frames,
-                    progress("reference, aligned tunnels"))
+                    progress("reference and firmware, aligned tunnels"), firmware=True)
     passes = {"base": base, "aligned": aligned}
     table = _table(passes)
 
@@ -327,7 +403,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
             "glove": manifest["glove"],
         },
         "reference": {c: table.to_dict()[c] for c in ("base", "aligned")},
-        "reference_pooled": table.pooled(),
+        "reference_pooled": {c: table.pooled()[c] for c in ("base", "aligned")},
+        "firmware": {**table.to_dict()["firmware"], "pooled": table.pooled()["firmware"],
+                     "tables": "aligned", **_firmware_timing(aligned)},
+        "fidelity": _fidelity_summary(aligned),
         "alignment": {
             "scope": cfg.alignment_scope,
             "from": "S{:02d}_session{}_range_of_motion".format(*cfg.alignment_session),

@@ -41,11 +41,22 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     assert set(summary["alignment"]["per_digit"]) == set(DIGITS)
     assert summary["alignment"]["from"] == "S00_session0_range_of_motion"
     assert len(summary["recordings"]["base"]) == 4
+    fw = summary["firmware"]
+    for phase in ("range_of_motion", "manipulation"):
+        assert fw[phase]["n_frames"] == summary["reference"]["aligned"][phase]["n_frames"]
+        assert fw[phase]["fmkpe_mm"] is not None
+    assert fw["glove_frames"] == ds["glove_frames"] and fw["x86_replay_us_per_frame"] > 0
+    fid = summary["fidelity"]
+    assert set(fid) >= {"fingertip_diff_mm_p99", "fingertip_diff_mm_max",
+                        "registration_index_agreement"}
+    assert fid["frames_compared"] > 0 and 0.0 <= fid["registration_index_agreement"] <= 1.0
 
 
 def test_tables_plots_and_recordings_are_written(tiny) -> None:
     out, result = tiny
     assert "Table I" in result.tables and "Table II" in result.tables
+    rows = [ln for ln in result.tables.splitlines() if ln.startswith("Firmware (x86)")]
+    assert len(rows) == 2  # a row in each table
     assert (out / "tables.txt").read_text().strip() == result.tables.strip()
     for name in ("landmark_error_histograms.png", "fingertip_error_traces.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

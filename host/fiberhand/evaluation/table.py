@@ -1,7 +1,8 @@
 """Accumulate per-frame errors and report them as the paper's Tables I and II.
 
 Cells: condition ("base": the glove's nominal tunnel tables; "aligned":
-after the mocap-aided tunnel alignment) x phase ("range_of_motion",
+after the mocap-aided tunnel alignment; "firmware": the x86 firmware build
+on the aligned tables) x phase ("range_of_motion",
 "manipulation"). Each metric is the mean over the frames where it is
 defined: a frame's fiber-to-marker / MKPE / F.MKPE when at least one digit
 was valid, a finger's F.MKPE over the frames where all that finger's markers
@@ -22,9 +23,9 @@ from numpy.typing import ArrayLike
 from fiberhand.evaluation.metrics import FiberToMarker, KeypointErrors
 from fiberhand.handmodel import DIGITS
 
-CONDITIONS: tuple[str, ...] = ("base", "aligned")
+CONDITIONS: tuple[str, ...] = ("base", "aligned", "firmware")
 PHASES: tuple[str, ...] = ("range_of_motion", "manipulation")
-CONDITION_TITLES = {"base": "Base", "aligned": "Tunnel Aligned"}
+CONDITION_TITLES = {"base": "Base", "aligned": "Tunnel Aligned", "firmware": "Firmware (x86)"}
 PHASE_TITLES = {"range_of_motion": "Range of Motion", "manipulation": "Manipulation"}
 
 
@@ -122,12 +123,16 @@ class EvaluationTable:
         (JSON null). JSON-serialisable as is."""
         return {c: {p: self._summary([self._cells[(c, p)]]) for p in PHASES} for c in CONDITIONS}
 
+    def _rendered(self) -> list[str]:
+        """The conditions with frames, in CONDITIONS order (a table shows only those)."""
+        return [c for c in CONDITIONS if any(self._cells[(c, p)].n_frames for p in PHASES)]
+
     def pooled(self) -> dict[str, dict[str, Any]]:
         """condition -> the same summary over both phases (Table II's rows)."""
         return {c: self._summary([self._cells[(c, p)] for p in PHASES]) for c in CONDITIONS}
 
     def render_table1(self) -> str:
-        """Table I layout: fiber-to-marker, MKPE, F.MKPE per phase; Base / Tunnel Aligned rows."""
+        """Table I layout: fiber-to-marker, MKPE, F.MKPE per phase; a row per condition."""
         s = self.to_dict()
         w0, w = 16, 9
         metrics = (("fiber_to_marker_mm", "Fiber-to-Marker (mm)"), ("mkpe_mm", "MKPE (mm)"),
@@ -137,23 +142,23 @@ class EvaluationTable:
         head2 = f"{'Phase':<{w0}}" + " | ".join(
             [""] + [f"{'RoM':>{w}} {'Manip.':>{w}}" for _ in metrics])
         lines = ["Table I. Pose benchmarking errors", head1, head2, "-" * len(head1)]
-        for c in CONDITIONS:
+        for c in self._rendered():
             row = f"{CONDITION_TITLES[c]:<{w0}}"
             for key, _ in metrics:
                 row += " | " + " ".join(_fmt(s[c][p][key], w) for p in PHASES)
             lines.append(row)
         counts = ", ".join(f"{CONDITION_TITLES[c]} {PHASE_TITLES[p]} {s[c][p]['n_frames']}"
-                           for c in CONDITIONS for p in PHASES)
+                           for c in self._rendered() for p in PHASES)
         lines.append(f"frames: {counts}")
         return "\n".join(ln.rstrip() for ln in lines)
 
     def render_table2(self) -> str:
-        """Table II layout: per-fingertip F.MKPE, both phases pooled; Base / Tunnel Aligned rows."""
+        """Table II layout: per-fingertip F.MKPE, both phases pooled; a row per condition."""
         s = self.pooled()
         w0, w = 16, 7
         head = f"{'F.MKPE (mm)':<{w0}}" + "".join(f"{d.capitalize():>{w}}" for d in DIGITS)
         lines = ["Table II. Per-fingertip pose errors", head, "-" * len(head)]
-        for c in CONDITIONS:
+        for c in self._rendered():
             lines.append(f"{CONDITION_TITLES[c]:<{w0}}" + "".join(
                 _fmt(s[c]["per_finger_fmkpe_mm"][d], w) for d in DIGITS))
         return "\n".join(lines)

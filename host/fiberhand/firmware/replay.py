@@ -53,6 +53,7 @@ _POSE_DTYPE = np.dtype([
     ("start_index", "<i2", (_N_DIGITS,)), ("digit_rms", "<i4", (_N_DIGITS,)),
     ("theta", "<i4", (28,)), ("landmarks", "<i4", (21, 3)),
 ])
+_POSE_FIBERS_DTYPE = np.dtype(_POSE_DTYPE.descr + [("fibers", "<i4", (_N_DIGITS, 251, 3))])
 
 
 class ReplayError(RuntimeError):
@@ -67,7 +68,9 @@ class FirmwarePoses:
     upsampled registration start (-1 where none); ``theta`` (G, 28) rad/mm
     and ``landmarks_mm`` (G, 21, 3) as the firmware holds them (the
     previous pose where ``solved`` is False); ``seconds``: wall time of the
-    run; ``log``: fh_replay's closing line (its counters).
+    run; ``log``: fh_replay's closing line (its counters); ``fibers_mm``
+    (G, 5, 251, 3) the registered fibers in the hub frame (NaN where none)
+    when asked for.
     """
 
     t_ns: NDArray[np.int64]
@@ -81,6 +84,16 @@ class FirmwarePoses:
     landmarks_mm: FloatArray
     seconds: float
     log: str
+    fibers_mm: FloatArray | None = None
+
+    @property
+    def fibers_ok(self) -> NDArray[np.bool_]:
+        return np.asarray(self.start_index >= 0)
+
+    @property
+    def solved_landmarks_mm(self) -> FloatArray:
+        """Landmarks with NaN where the IK did not run (the reference's convention)."""
+        return np.where(self.solved[:, None, None], self.landmarks_mm, np.nan)
 
 
 def replay_binary() -> Path:
@@ -122,20 +135,25 @@ def encode_stream(session: Session, tables: Mapping[str, TunnelTable], shape: Ha
 
 
 def decode_poses(data: bytes) -> NDArray[np.void]:
-    if data[:4] != b"FHPO" or len(data) < 6:
+    """FHPO bytes -> pose records (with a ``fibers`` field when fh_replay had --fibers)."""
+    if data[:4] != b"FHPO" or len(data) < 7:
         raise ReplayError("fh_replay wrote no FHPO header")
-    (version,) = struct.unpack_from("<H", data, 4)
+    version, flags = struct.unpack_from("<HB", data, 4)
     if version != LAYOUT_VERSION:
         raise ReplayError(f"fh_replay wrote layout version {version}, expected {LAYOUT_VERSION}")
-    body = data[6:]
-    if len(body) % _POSE_DTYPE.itemsize:
+    dtype = _POSE_FIBERS_DTYPE if flags & 1 else _POSE_DTYPE
+    body = data[7:]
+    if len(body) % dtype.itemsize:
         raise ReplayError("fh_replay's output ends inside a pose record")
-    return np.frombuffer(body, dtype=_POSE_DTYPE)
+    return np.frombuffer(body, dtype=dtype)
 
 
 def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
-                   placement: HubPlacement, binary: Path | None = None) -> FirmwarePoses:
+                   placement: HubPlacement, binary: Path | None = None,
+                   fibers: bool = False) -> FirmwarePoses:
     """Every wavelength frame of ``session`` through the x86 firmware pipeline.
+
+    fibers: also return the registered fibers (15 kB per frame through the pipe).
 
     Raises ReplayError when fh_replay is missing, exits non-zero or returns
     a different number of frames than it was given.
@@ -144,7 +162,8 @@ def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: H
     stream = encode_stream(session, tables, shape, placement)
     n_frames = int(np.count_nonzero(session.has_wavelengths))
     started = time.perf_counter()
-    proc = subprocess.run([str(exe)], input=stream, capture_output=True, check=False)
+    args = [str(exe), "--fibers"] if fibers else [str(exe)]
+    proc = subprocess.run(args, input=stream, capture_output=True, check=False)
     seconds = time.perf_counter() - started
     log = proc.stderr.decode("utf-8", "replace").strip()
     if proc.returncode != 0:
@@ -165,4 +184,6 @@ def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: H
         landmarks_mm=rec["landmarks"] * scale,
         seconds=seconds,
         log=log.splitlines()[-1] if log else "",
+        fibers_mm=(np.where((rec["start_index"] >= 0)[:, :, None, None],
+                            rec["fibers"] * scale, np.nan) if fibers else None),
     )
