@@ -6,6 +6,8 @@
                        [--seed S] [--clean] [--disable SOURCE ...] [--set SOURCE=VALUE ...]
                        [--max-seconds S] [--workers N] [--quiet]
     fiberhand demo     (the same options; --out default build/demo)
+    fiberhand replay SESSION.mcap [--out POSES.npz] [--compare] [--placement self|nominal]
+                     [--multiplier 3]
 
 User errors (a bad glove file, bad values, an unwritable directory) print
 one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
@@ -264,6 +266,66 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from fiberhand.firmware import DIGIT_STATUS, ReplayError, compare, replay_session
+    from fiberhand.handmodel import scale_hand
+    from fiberhand.recording import read_session
+    from fiberhand.reference import calibrate_placement, register_session, solve_session
+
+    if not args.session.is_file():
+        raise UserError(f"{args.session} does not exist")
+    session = read_session(args.session)
+    meta = session.metadata
+    glove = load_glove(handedness=meta.handedness)
+    tables = build_tunnel_tables(glove, args.multiplier)
+    shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
+    registered = None
+    placement = glove.hub.placement
+    if args.compare or args.placement == "self":
+        print(f"float reference: registering {int(session.has_wavelengths.sum())} frames ...",
+              file=sys.stderr)
+        registered = register_session(session, glove.fiber, tables)
+    if args.placement == "self":
+        assert registered is not None
+        placement = calibrate_placement(registered, shape, glove.hub.placement)
+    try:
+        fw = replay_session(session, tables, shape, placement)
+    except ReplayError as exc:
+        raise UserError(str(exc)) from exc
+    n = fw.t_ns.size
+    counts = np.stack([np.count_nonzero(fw.status == i, axis=0)
+                       for i in range(len(DIGIT_STATUS))])  # (status, digit)
+    print(f"{args.session.name}: {n} glove frames through the x86 firmware in "
+          f"{fw.seconds:.2f} s ({1e6 * fw.seconds / max(n, 1):.0f} us per frame); "
+          f"{int(fw.solved.sum())} solved, {int((fw.solved & ~fw.converged).sum())} at the "
+          "iteration bound")
+    print(f"{'status':<20}" + "".join(f"{d:>8}" for d in DIGITS))
+    for i, name in enumerate(DIGIT_STATUS):
+        print(f"{name:<20}" + "".join(f"{int(c):>8}" for c in counts[i]))
+    if args.compare:
+        assert registered is not None
+        print("float reference: solving ...", file=sys.stderr)
+        posed = solve_session(registered, shape, placement)
+        fid = compare(registered, posed, fw, args.multiplier)
+        print(f"against the float reference ({fid.frames_compared} frames): fingertip "
+              f"difference p50 {fid.fingertip_diff_mm_p50:.2e} mm, p99 "
+              f"{fid.fingertip_diff_mm_p99:.2e} mm, max {fid.fingertip_diff_mm_max:.2e} mm; "
+              f"registration index agreement {100 * fid.registration_index_agreement:.2f} % of "
+              f"{fid.fiber_frames_compared} fiber-frames; {fid.solved_disagreements} frames "
+              "solved by one side only")
+    if args.out is not None:
+        try:
+            np.savez_compressed(args.out, t_ns=fw.t_ns, solved=fw.solved,
+                                converged=fw.converged, iterations=fw.iterations,
+                                status=fw.status, status_names=np.array(DIGIT_STATUS),
+                                start_index=fw.start_index, digit_rms_mm=fw.digit_rms_mm,
+                                theta=fw.theta, landmarks_mm=fw.landmarks_mm)
+        except OSError as exc:
+            raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
+        print(f"wrote {args.out}")
+    return 0
+
+
 # ---------------------------------------------------------------- parser
 
 
@@ -330,6 +392,20 @@ def build_parser() -> argparse.ArgumentParser:
                                     "tunnels, print Tables I and II")
     dataset_options(d, "build/demo")
     d.set_defaults(func=_cmd_demo)
+
+    r = sub.add_parser("replay", help="run a recorded session through the x86 firmware "
+                                      "(fh_replay) and optionally compare with the reference")
+    r.add_argument("session", type=Path, metavar="SESSION.mcap")
+    r.add_argument("--out", type=Path, default=None, metavar="POSES.npz",
+                   help="write the firmware's poses, statuses and start indices")
+    r.add_argument("--compare", action="store_true",
+                   help="also run the float reference and report the differences")
+    r.add_argument("--placement", choices=("self", "nominal"), default="self",
+                   help="hub placement given to both: self-calibrated on this recording "
+                        "by the reference (default) or the glove's nominal one")
+    r.add_argument("--multiplier", type=_positive_int, default=3,
+                   help="upsampling multiplier of the tunnel tables (3)")
+    r.set_defaults(func=_cmd_replay)
     return parser
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fiberhand.cli import main
 from fiberhand.firmware import (
     FINGERTIPS,
     ReplayError,
@@ -137,3 +138,25 @@ def test_theta_encoding_round_trips_to_the_formats_resolution() -> None:
     assert np.all(np.abs(np.delete(back - theta, [3, 4, 5])) <= 0.5 / 2**28)
     with pytest.raises(ValueError, match="out of range"):
         quantize([40000.0], 16)
+
+
+def test_cli_replay_writes_poses_and_compares(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "s.mcap"
+    short_session(path, ErrorModel(), 1.0, 5)
+    out = tmp_path / "poses.npz"
+    assert main(["replay", str(path), "--out", str(out), "--compare"]) == 0
+    text = capsys.readouterr().out
+    assert "glove frames through the x86 firmware" in text
+    assert "registration index agreement" in text and f"wrote {out}" in text
+    with np.load(out) as poses:
+        n = poses["t_ns"].size
+        assert n > 30 and poses["landmarks_mm"].shape == (n, 21, 3)
+        assert list(poses["status_names"])[0] == "ok"
+        assert np.all(poses["start_index"][poses["status"] == 0] >= 0)
+
+
+def test_cli_replay_errors_are_one_line(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(tmp_path / "none.mcap")]) == 2
+    assert "none.mcap does not exist" in capsys.readouterr().err
