@@ -62,7 +62,7 @@ target_compile_options(fh_replay PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 # Benchmark program (make bench, tools/bench/bench.py); not a test.
 add_executable(fh_bench bench/bench_stages.cpp)
-target_link_libraries(fh_bench PRIVATE fh_registration fh_shape)
+target_link_libraries(fh_bench PRIVATE fh_registration fh_shape fh_ik)
 target_compile_options(fh_bench PRIVATE ${FH_WARNINGS})
 
 enable_testing()

@@ -1,6 +1,7 @@
-// Per-frame time of the firmware stages implemented so far (shape for five
-// fibers, registration for five fibers, x3, full range) on the golden inputs.
-// Prints one JSON object; tools/bench/bench.py times the reference beside it.
+// Time of each firmware stage on the golden inputs: shape and registration (x3,
+// full range and a tracking window) per fiber, the IK per frame (ik.bin's
+// frames, each from its recorded start). Prints one JSON object;
+// tools/bench/bench.py times the reference beside it.
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
@@ -8,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "ik/ik.hpp"
 #include "registration/register.hpp"
 #include "shape/reconstruct.hpp"
 #include "tests/golden_io.hpp"
@@ -114,17 +116,54 @@ int main(int argc, char** argv) {
     }
   }
   const auto t3 = clock::now();
+  // IK: every ik.bin frame from its recorded start (and previous-frame term).
+  const std::vector<uint8_t> ik_blob = fh::test::read_file(dir + "/ik.bin");
+  if (ik_blob.size() < 8) {
+    std::fprintf(stderr, "bench: ik.bin missing in %s\n", dir.c_str());
+    return 2;
+  }
+  p = ik_blob.data() + 6;
+  const int n_ik = get<uint16_t>(p);
+  const fh::test::IkHeader ik_head = fh::test::get_ik_header(p);
+  auto model = std::make_unique<fh::IkModel>();
+  fh::make_ik_model(ik_head.shape, ik_head.placement, model.get());
+  struct Storage {
+    fh::Vec3P points[5][fh::kIkMaxFiberPoints];
+  };
+  std::vector<std::unique_ptr<Storage>> storage;
+  std::vector<fh::test::IkRecord> ik_records;
+  for (int r = 0; r < n_ik; ++r) {
+    storage.push_back(std::make_unique<Storage>());
+    ik_records.push_back(fh::test::get_ik_record(p, ik_head.n_points, storage.back()->points));
+  }
+  auto iws = std::make_unique<fh::IkWorkspace>();
+  fh::IkResult ik_out{};
+  int ik_iterations = 0;
+  const auto t4 = clock::now();
+  for (int k = 0; k < repeats; ++k) {
+    for (const fh::test::IkRecord& rec : ik_records) {
+      fh::solve_ik(*model, rec.fibers, rec.initial, rec.has_previous ? rec.previous : nullptr,
+                   iws.get(), &ik_out);
+      sink += ik_out.theta[10];
+      ik_iterations += ik_out.iterations;
+    }
+  }
+  const auto t5 = clock::now();
   const double shape_us = std::chrono::duration<double, std::micro>(t1 - t0).count() /
                           (repeats * static_cast<double>(shapes.size()));
   const double reg_us = std::chrono::duration<double, std::micro>(t2 - t1).count() /
                         (repeats * static_cast<double>(fibers.size()));
   const double win_us = std::chrono::duration<double, std::micro>(t3 - t2).count() /
                         (repeats * static_cast<double>(fibers.size()));
+  const double ik_us = std::chrono::duration<double, std::micro>(t5 - t4).count() /
+                       (repeats * static_cast<double>(ik_records.size()));
   std::printf("{\"shape_us_per_fiber\": %.3f, \"registration_us_per_fiber\": %.3f, "
-              "\"registration_windowed_us_per_fiber\": %.3f, "
-              "\"fibers_shape\": %zu, \"fibers_registration\": %zu, \"repeats\": %d, "
-              "\"checksum\": %lld}\n",
-              shape_us, reg_us, win_us, shapes.size(), fibers.size(), repeats,
-              static_cast<long long>(sink));
+              "\"registration_windowed_us_per_fiber\": %.3f, \"ik_us_per_frame\": %.3f, "
+              "\"ik_iterations_mean\": %.2f, "
+              "\"fibers_shape\": %zu, \"fibers_registration\": %zu, \"ik_frames\": %zu, "
+              "\"repeats\": %d, \"checksum\": %lld}\n",
+              shape_us, reg_us, win_us, ik_us,
+              ik_iterations / (repeats * static_cast<double>(ik_records.size())), shapes.size(),
+              fibers.size(), ik_records.size(), repeats, static_cast<long long>(sink));
   return 0;
 }

@@ -18,6 +18,7 @@
 //
 // A malformed header or a truncated frame ends the run with a message on
 // stderr and exit code 2; the frames before it are written.
+#include <chrono>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
@@ -146,6 +147,7 @@ int main(int argc, char** argv) {
   std::fwrite("FHPO", 1, 4, stdout);
   write_value(kVersion);
   write_value(static_cast<uint8_t>(with_fibers ? 1 : 0));
+  int64_t pipeline_ns = 0;  // time inside Pipeline::process only (no I/O)
   for (;;) {
     const int r = read_frame(&g_frame);
     if (r == 1) break;
@@ -153,7 +155,10 @@ int main(int argc, char** argv) {
       std::fflush(stdout);
       return fail("truncated frame");
     }
+    const auto t0 = std::chrono::steady_clock::now();
     pipeline.process(g_frame, &g_pose);
+    pipeline_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
+                       std::chrono::steady_clock::now() - t0).count();
     write_pose(g_pose);
     if (with_fibers) {
       for (int d = 0; d < fh::kDigits; ++d) {
@@ -170,8 +175,9 @@ int main(int argc, char** argv) {
   const fh::PipelineCounters& c = pipeline.counters();
   std::fprintf(stderr,
                "fh_replay: %u frames, %u solved, %u not converged, %u digits missing, "
-               "%u shape failures, %u registration failures, %u time steps backwards\n",
+               "%u shape failures, %u registration failures, %u time steps backwards; "
+               "pipeline %lld ns\n",
                c.frames, c.solved, c.not_converged, c.digits_missing, c.shape_failures,
-               c.registration_failures, c.time_backwards);
+               c.registration_failures, c.time_backwards, static_cast<long long>(pipeline_ns));
   return std::fflush(stdout) == 0 ? 0 : fail("writing the poses failed");
 }

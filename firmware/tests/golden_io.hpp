@@ -74,4 +74,42 @@ inline IkHeader get_ik_header(const uint8_t*& p) {
   return h;
 }
 
+struct IkRecord {
+  uint8_t mask;
+  bool has_previous;
+  int32_t initial[kParameters];
+  int32_t previous[kParameters];
+  IkFibers fibers;
+  double theta[kParameters];
+  double landmarks[kLandmarks][3];
+  double cost;
+  int iterations;
+  bool converged;
+};
+
+// The next ik.bin record; its fibers go to storage.
+inline IkRecord get_ik_record(const uint8_t*& p, int n_points, Vec3P (&storage)[5][kIkMaxFiberPoints]) {
+  IkRecord r{};
+  r.mask = get<uint8_t>(p);
+  r.has_previous = get<uint8_t>(p) != 0;
+  for (int32_t& v : r.initial) v = get<int32_t>(p);
+  for (int32_t& v : r.previous) v = get<int32_t>(p);
+  r.fibers.n = n_points;
+  for (int d = 0; d < 5; ++d) {
+    if ((r.mask & (1U << d)) == 0U) continue;
+    for (int i = 0; i < n_points; ++i) {
+      storage[d][i] = {Pos{get<int32_t>(p)}, Pos{get<int32_t>(p)}, Pos{get<int32_t>(p)}};
+    }
+    r.fibers.points[d] = storage[d];
+  }
+  for (double& v : r.theta) v = get<double>(p);
+  for (auto& row : r.landmarks) {
+    for (double& v : row) v = get<double>(p);
+  }
+  r.cost = get<double>(p);
+  r.iterations = get<uint8_t>(p);
+  r.converged = get<uint8_t>(p) != 0;
+  return r;
+}
+
 }  // namespace fh::test

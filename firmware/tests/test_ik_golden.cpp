@@ -57,44 +57,6 @@ Golden load() {
   return g;
 }
 
-struct Record {
-  uint8_t mask;
-  bool has_previous;
-  int32_t initial[fh::kParameters];
-  int32_t previous[fh::kParameters];
-  fh::IkFibers fibers;
-  double theta[fh::kParameters];
-  double landmarks[fh::kLandmarks][3];
-  double cost;
-  int iterations;
-  bool converged;
-};
-
-// The next record; its fibers go to storage.
-Record next_record(const uint8_t*& p, int n_points, fh::Vec3P (&storage)[5][fh::kIkMaxFiberPoints]) {
-  Record r{};
-  r.mask = get<uint8_t>(p);
-  r.has_previous = get<uint8_t>(p) != 0;
-  for (int32_t& v : r.initial) v = get<int32_t>(p);
-  for (int32_t& v : r.previous) v = get<int32_t>(p);
-  r.fibers.n = n_points;
-  for (int d = 0; d < 5; ++d) {
-    if ((r.mask & (1U << d)) == 0U) continue;
-    for (int i = 0; i < n_points; ++i) {
-      storage[d][i] = {fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}, fh::Pos{get<int32_t>(p)}};
-    }
-    r.fibers.points[d] = storage[d];
-  }
-  for (double& v : r.theta) v = get<double>(p);
-  for (auto& row : r.landmarks) {
-    for (double& v : row) v = get<double>(p);
-  }
-  r.cost = get<double>(p);
-  r.iterations = get<uint8_t>(p);
-  r.converged = get<uint8_t>(p) != 0;
-  return r;
-}
-
 int32_t theta_raw(int p, double v) {
   return static_cast<int32_t>(std::lround(v * ((p >= 3 && p <= 5) ? 65536.0 : 268435456.0)));
 }
@@ -108,7 +70,7 @@ TEST(IkGolden, GradientIsTheDerivativeOfTheObjective) {
   static fh::Vec3P storage[5][fh::kIkMaxFiberPoints];
   double worst = 0.0;
   for (int r = 0; r < 16; ++r) {
-    const Record rec = next_record(p, g.n_points, storage);
+    const fh::test::IkRecord rec = fh::test::get_ik_record(p, g.n_points, storage);
     int32_t theta[fh::kParameters];
     for (int q = 0; q < fh::kParameters; ++q) theta[q] = theta_raw(q, rec.theta[q]);
     const int32_t* prev = rec.has_previous ? rec.previous : nullptr;
@@ -167,7 +129,7 @@ TEST(IkGolden, FingertipsAgreeWithTheFloatReference) {
   double worst_landmark = 0.0;
   int same_iterations = 0, same_converged = 0;
   for (int r = 0; r < g.records; ++r) {
-    const Record rec = next_record(p, g.n_points, fibers);
+    const fh::test::IkRecord rec = fh::test::get_ik_record(p, g.n_points, fibers);
     const uint8_t mask = rec.mask;
     const bool has_previous = rec.has_previous;
     const int32_t(&initial)[fh::kParameters] = rec.initial;

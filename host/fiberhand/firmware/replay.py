@@ -10,6 +10,7 @@ for `fiberhand.firmware.fidelity` to hold against the float reference.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import struct
 import subprocess
@@ -68,7 +69,8 @@ class FirmwarePoses:
     upsampled registration start (-1 where none); ``theta`` (G, 28) rad/mm
     and ``landmarks_mm`` (G, 21, 3) as the firmware holds them (the
     previous pose where ``solved`` is False); ``seconds``: wall time of the
-    run; ``log``: fh_replay's closing line (its counters); ``fibers_mm``
+    run (process, pipe and parse; `pipeline_seconds` is the pipeline's own); ``log``:
+    fh_replay's closing line (its counters); ``fibers_mm``
     (G, 5, 251, 3) the registered fibers in the hub frame (NaN where none)
     when asked for.
     """
@@ -85,6 +87,14 @@ class FirmwarePoses:
     seconds: float
     log: str
     fibers_mm: FloatArray | None = None
+
+    @property
+    def pipeline_seconds(self) -> float:
+        """Time fh_replay spent inside the pipeline (no I/O), from its closing line."""
+        match = re.search(r"pipeline (\d+) ns", self.log)
+        if match is None:
+            raise ReplayError(f"fh_replay's closing line has no pipeline time: {self.log!r}")
+        return int(match.group(1)) * 1e-9
 
     @property
     def fibers_ok(self) -> NDArray[np.bool_]:
