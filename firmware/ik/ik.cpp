@@ -200,16 +200,39 @@ int64_t dist2(const Vec3P& a, const Vec3P& b) {
   return d.v[0] * d.v[0] + d.v[1] * d.v[1] + d.v[2] * d.v[2];
 }
 
-Nearest nearest_on_polyline(const Vec3P* pts, int n, const Vec3P& y) {
-  int best_i = 0;
-  int64_t best = dist2(pts[0], y);
+// The longest segment of a polyline, raw, rounded up (the nearest-sample search's step).
+int64_t longest_segment(const Vec3P* pts, int n) {
+  int64_t worst = 0;
   for (int i = 1; i < n; ++i) {
+    const int64_t d = dist2(pts[i], pts[i - 1]);
+    worst = d > worst ? d : worst;
+  }
+  return int64_t{isqrt64(static_cast<uint64_t>(worst))} + 1;
+}
+
+// The first nearest sample (lowest index among equals), found from a guess:
+// start from sample `hint` (the last answer for this locator), then scan
+// skipping the samples that cannot be as close, since |p_k - y| >= |p_i - y|
+// - |k - i| step with step at least every segment's length (longest_segment).
+// The answer is the plain argmin's whatever the hint.
+Nearest nearest_on_polyline(const Vec3P* pts, int n, const Vec3P& y, int64_t step, int* hint) {
+  int best_i = *hint >= 0 && *hint < n ? *hint : 0;
+  int64_t best = dist2(pts[best_i], y);
+  int64_t best_root = int64_t{isqrt64(static_cast<uint64_t>(best))} + 1;  // > |p - y|
+  for (int i = 0; i < n;) {
     const int64_t d = dist2(pts[i], y);
-    if (d < best) {
+    if (d < best || (d == best && i < best_i)) {
       best = d;
       best_i = i;
+      best_root = int64_t{isqrt64(static_cast<uint64_t>(best))} + 1;
+      ++i;
+      continue;
     }
+    // Skipped samples are farther than best_root > sqrt(best): never equal either.
+    const int64_t gap = int64_t{isqrt64(static_cast<uint64_t>(d))} - best_root;
+    i += 1 + static_cast<int>(gap > 0 ? gap / step : 0);
   }
+  *hint = best_i;
   Nearest out{pts[best_i], false, {}};
   for (int side = 0; side < 2; ++side) {
     const int a = side == 0 ? best_i - 1 : best_i;
@@ -243,7 +266,19 @@ struct Problem {
   const int32_t* previous;
   const int8_t* slot;
   int n_free;
+  int64_t step[5];  // longest_segment of each fiber
+  int* hint;         // kLocators: last nearest sample per locator (a search start only)
 };
+
+Problem make_problem(const IkModel& model, const IkFibers& fibers, const int32_t* previous,
+                     const FreeSet& fs, int* hint) {
+  Problem pb{model, fibers, previous, fs.slot, fs.n, {1, 1, 1, 1, 1}, hint};
+  for (int l = 0; l < kLocators; ++l) hint[l] = -1;
+  for (int d = 0; d < 5; ++d) {
+    if (fibers.points[d] != nullptr) pb.step[d] = longest_segment(fibers.points[d], fibers.n);
+  }
+  return pb;
+}
 
 // FK at theta, then every residual row into eq.
 void evaluate(const Problem& pb, const int32_t (&theta)[kParameters], HandPoseQ* pose,
@@ -282,7 +317,7 @@ void evaluate(const Problem& pb, const int32_t (&theta)[kParameters], HandPoseQ*
       const int l = role == 0 ? kLocatorIntermediate + d : kLocatorProximal + d - 1;
       const int segment = role == 0 ? 1 : 0;
       const Vec3P& y = pose->locators[l];
-      const Nearest s = nearest_on_polyline(f, n, y);
+      const Nearest s = nearest_on_polyline(f, n, y, pb.step[d], &pb.hint[l]);
       point_rows(*pose, d, segment, y, diff(y, s.point), kSpline,
                  s.on_segment ? s.tangent : nullptr, &acc);
     }
@@ -482,13 +517,14 @@ bool damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const bool* a
   return true;
 }
 
-Pos digit_rms(const HandPoseQ& pose, const Vec3P* f, int n, int d) {
+Pos digit_rms(const HandPoseQ& pose, const Vec3P* f, int n, int d, int64_t step) {
   int64_t sum = dist2(pose.locators[kLocatorDistal + d], f[n - 1]);
   int count = 1;
   for (int role = 0; role < (d == 0 ? 1 : 2); ++role) {
     const int l = role == 0 ? kLocatorIntermediate + d : kLocatorProximal + d - 1;
     const Vec3P& y = pose.locators[l];
-    sum += dist2(y, nearest_on_polyline(f, n, y).point);
+    int hint = -1;
+    sum += dist2(y, nearest_on_polyline(f, n, y, step, &hint).point);
     ++count;
   }
   return Pos{saturate32(isqrt64(static_cast<uint64_t>(sum / count)))};
@@ -515,7 +551,7 @@ int64_t ik_objective(const IkModel& model, const IkFibers& fibers,
                      IkWorkspace* ws) {
   FreeSet fs;
   select_free(fibers, &fs);
-  const Problem pb{model, fibers, previous, fs.slot, fs.n};
+  const Problem pb = make_problem(model, fibers, previous, fs, ws->hint);
   evaluate(pb, theta, &ws->pose, &ws->eq[0]);
   return ws->eq[0].cost;
 }
@@ -569,10 +605,9 @@ void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&init
   FreeSet fs;
   select_free(fibers, &fs);
   const int n_free = fs.n;
-  const int8_t* slot = fs.slot;
   const bool* angle = fs.angle;
   const int* free_param = fs.param;
-  const Problem pb{model, fibers, previous, slot, n_free};
+  const Problem pb = make_problem(model, fibers, previous, fs, ws->hint);
   int cur = 0;
   int32_t theta[kParameters];
   for (int p = 0; p < kParameters; ++p) theta[p] = initial[p];
@@ -615,7 +650,9 @@ void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&init
   out->solved = true;
   forward(model.shape, out->theta, &ws->pose);
   for (int d = 0; d < 5; ++d) {
-    if (fibers.points[d] != nullptr) out->digit_rms[d] = digit_rms(ws->pose, fibers.points[d], n, d);
+    if (fibers.points[d] != nullptr) {
+      out->digit_rms[d] = digit_rms(ws->pose, fibers.points[d], n, d, pb.step[d]);
+    }
   }
 }
 

@@ -64,6 +64,7 @@ struct IkWorkspace {
   } eq[2];
   int64_t a[kIkMaxFree][kIkMaxFree];  // scaled damped matrix, then its Cholesky factor
   int64_t x[kIkMaxFree];
+  int hint[kLocators];  // nearest fiber sample per locator, between evaluations
   HandPoseQ pose;
 };
 

@@ -33,16 +33,48 @@ int64_t poly_even(const int64_t* c, int n, int64_t x2) {  // sum c_k x2^k, Horne
 
 }  // namespace
 
-int clz64(uint64_t v) {
-  if (v == 0) return 64;
-  return __builtin_clzll(v);
+namespace {
+
+// ceil(sqrt((t + 1) 2^56)) for the top byte t (64..255) of a value in
+// [2^62, 2^64): an overestimate of the root good to 8 bits.
+constexpr uint64_t ceil_sqrt_const(uint64_t v) {
+  uint64_t lo = 0, hi = uint64_t{1} << 32;  // bisection: bounded, compile time only
+  for (int i = 0; i < 34; ++i) {
+    const uint64_t mid = lo + (hi - lo) / 2;
+    if (mid * mid >= v) {
+      hi = mid;
+    } else {
+      lo = mid + 1;
+    }
+  }
+  return lo;
 }
+
+struct RootSeeds {
+  uint32_t v[256];
+};
+
+constexpr RootSeeds make_root_seeds() {
+  RootSeeds s{};
+  for (int t = 64; t < 256; ++t) {
+    const uint64_t top = static_cast<uint64_t>(t + 1) << 56;  // t = 255: 2^64, use 2^32
+    s.v[t] = t == 255 ? 0xFFFFFFFFU : static_cast<uint32_t>(ceil_sqrt_const(top));
+  }
+  return s;
+}
+
+constexpr RootSeeds kRootSeeds = make_root_seeds();
+
+}  // namespace
 
 uint32_t isqrt64(uint64_t n) {
   if (n == 0) return 0;
-  const int bits = 64 - clz64(n);
-  // 2^ceil(bits/2) >= sqrt(n): Newton decreases monotonically from above.
-  uint64_t x = uint64_t{1} << ((bits + 1) / 2);
+  // Normalise by an even shift to [2^62, 2^64); the seed table's overestimate,
+  // shifted back up to stay an overestimate, starts Newton from above, which
+  // then decreases monotonically to the floor (8 -> 16 -> 32 bits: 2-3 steps).
+  const int s = clz64(n) & ~1;
+  const uint64_t top = (n << s) >> 56;
+  uint64_t x = (uint64_t{kRootSeeds.v[top]} >> (s / 2)) + 1;
   for (int i = 0; i < 6; ++i) {
     const uint64_t y = (x + n / x) / 2;
     if (y >= x) break;

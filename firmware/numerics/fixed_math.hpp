@@ -14,7 +14,7 @@
 namespace fh {
 
 // Leading zero bits of a nonzero 64-bit value (63 for 1); 64 for 0.
-int clz64(uint64_t v);
+inline int clz64(uint64_t v) { return v == 0 ? 64 : __builtin_clzll(v); }
 
 // floor(sqrt(n)), exact. Newton from a power-of-two overestimate: at most
 // 6 iterations plus one correction.

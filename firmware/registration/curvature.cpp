@@ -17,23 +17,22 @@ Scaled norm3(int64_t x, int64_t y, int64_t z) {
   if (abs64(y) > big) big = abs64(y);
   if (abs64(z) > big) big = abs64(z);
   if (big == 0) return {0, 0};
-  int k = 0;  // components >> k below 2^31: squares sum below 2^64
-  while ((big >> k) >= (int64_t{1} << 31)) ++k;
+  // components >> k below 2^31: squares sum below 2^64
+  const int bits = 64 - clz64(static_cast<uint64_t>(big));
+  const int k = bits > 31 ? bits - 31 : 0;
   const uint64_t ux = static_cast<uint64_t>(abs64(x) >> k);
   const uint64_t uy = static_cast<uint64_t>(abs64(y) >> k);
   const uint64_t uz = static_cast<uint64_t>(abs64(z) >> k);
   uint64_t s = ux * ux + uy * uy + uz * uz;
-  int j = 0;  // s << 2j in [2^62, 2^64): the root has 32 bits
-  while (j < 31 && (s >> 62) == 0) {
-    s <<= 2;
-    ++j;
-  }
+  // s << 2j in [2^62, 2^64): the root has 32 bits (s > 0: big > 0)
+  const int j = clz64(s) / 2;
+  s <<= 2 * j;
   return {isqrt64(s), k - j};
 }
 
 uint64_t top32(uint64_t v, int* e) {  // v = result * 2^(*e), result < 2^32
-  int shift = 0;
-  while ((v >> shift) >= (uint64_t{1} << 32)) ++shift;
+  const int bits = 64 - clz64(v);
+  const int shift = bits > 32 ? bits - 32 : 0;
   *e = shift;
   return v >> shift;
 }

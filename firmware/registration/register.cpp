@@ -9,14 +9,24 @@ constexpr uint64_t kU64Max = ~uint64_t{0};
 
 uint64_t add_sat(uint64_t a, uint64_t b) { return a > kU64Max - b ? kU64Max : a + b; }
 
-// Sum over the template of (kappa_f[j + i] - kappa_t[i])^2, differences at 2^-26 /mm.
-uint64_t misfit(const int32_t* kappa_f, const TunnelTableView& t, int j) {
+// Sum over the template of (kappa_f[i] - kappa_t[i])^2, differences rounded to
+// 2^-26 /mm (|d| < 2^28, so a block of 256 squares stays below 2^64; blocks
+// add with saturation, which gives the same sum as saturating every term).
+constexpr int kMisfitBlock = 256;
+
+uint64_t misfit(const int32_t* kappa_f, const int32_t* kappa_t, int nk) {
   uint64_t sum = 0;
-  const int nk = t.n_points - 2;
-  for (int i = 0; i < kMaxTemplatePoints; ++i) {
-    if (i >= nk) break;
-    const int64_t d = shift_round(int64_t{kappa_f[j + i]} - t.curvature_raw(i), 4);
-    sum = add_sat(sum, static_cast<uint64_t>(d * d));
+  for (int b = 0; b < kMaxTemplatePoints; b += kMisfitBlock) {
+    if (b >= nk) break;
+    const int end = nk - b < kMisfitBlock ? nk : b + kMisfitBlock;
+    uint64_t block = 0;
+    for (int i = b; i < end; ++i) {
+      const int64_t v = int64_t{kappa_f[i]} - kappa_t[i];
+      const uint64_t mag = static_cast<uint64_t>(v < 0 ? -v : v);
+      const uint64_t d = (mag + 8) >> 4;  // |shift_round(v, 4)|: ties away from zero
+      block += d * d;
+    }
+    sum = add_sat(sum, block);
   }
   return sum;
 }
@@ -125,8 +135,12 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
       return out;
     }
   }
+  for (int i = 0; i < kMaxTemplatePoints - 2; ++i) {
+    if (i >= nt - 2) break;
+    ws->template_kappa[i] = table.curvature_raw(i);
+  }
   for (int j = ext_lo; j <= ext_hi && j < kMaxFiberUpsampled; ++j) {
-    ws->cost[j] = misfit(ws->kappa, table, j);
+    ws->cost[j] = misfit(ws->kappa + j, ws->template_kappa, nt - 2);
   }
   // Relative minima inside [lo, hi] (<= both neighbours, < one); beyond the
   // fiber's ends the neighbour is +inf.

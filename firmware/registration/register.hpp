@@ -54,6 +54,7 @@ struct RegisterWorkspace {
   int32_t kappa[kMaxFiberUpsampled];
   uint64_t cost[kMaxFiberUpsampled];
   Vec3P segment_hub[kKabschMaxPoints];  // the template points
+  int32_t template_kappa[kMaxTemplatePoints];  // the template curvature, decoded once
 };
 
 // window_lo/hi: inclusive upsampled window, or -1/-1 for the digit's range.
