@@ -242,13 +242,19 @@ Nearest nearest_on_polyline(const Vec3P* pts, int n, const Vec3P& y, int64_t ste
     const V3 ya = diff(y, pts[a]);
     const int64_t len2 = seg.v[0] * seg.v[0] + seg.v[1] * seg.v[1] + seg.v[2] * seg.v[2];
     const int64_t num = ya.v[0] * seg.v[0] + ya.v[1] * seg.v[1] + ya.v[2] * seg.v[2];
-    // Samples are about 1 mm apart; a segment over 16 mm is not a fiber's.
-    if (len2 == 0 || len2 > (int64_t{1} << 40) || num <= 0 || num >= len2) continue;
+    // Samples are about 1 mm apart; a segment of 1.4 mm or more is not a fiber's
+    // (and would overflow the products below).
+    if (len2 == 0 || len2 >= (int64_t{1} << 33) || num <= 0 || num >= len2) continue;
+    // |y - foot|^2 = |y - a|^2 - u num, u = num / len2: exact to about one raw^2
+    // (the rounded foot would be off by |y - foot| LSB, which for a locator
+    // centimetres away hides a foot a few micrometres inside the segment).
+    const int64_t u30 = div_round(num * (int64_t{1} << 30), len2);
+    const int64_t ya2 = ya.v[0] * ya.v[0] + ya.v[1] * ya.v[1] + ya.v[2] * ya.v[2];
+    const int64_t d = ya2 - shift_round(u30 * num, 30);
     Vec3P q;
     for (int c = 0; c < 3; ++c) {
       set_component(&q, c, saturate32(component(pts[a], c) + div_round(seg.v[c] * num, len2)));
     }
-    const int64_t d = dist2(q, y);
     if (d < best) {
       best = d;
       out.point = q;

@@ -79,7 +79,7 @@ class Pipeline {
   ShapeWorkspace shape_ws_;
   RegisterWorkspace register_ws_;
   IkWorkspace ik_ws_;
-  Vec3P fine_[gen::kShapePoints];   // fiber-local, Q11.20 (registration's curvature)
+  Vec3P fine_[gen::kShapePoints];   // fiber-local, Q8.23 (registration's curvature)
   Vec3P local_[gen::kShapePoints];  // the same in Q15.16
   Vec3P fibers_[kDigits][gen::kShapePoints];
   bool registered_[kDigits] = {};

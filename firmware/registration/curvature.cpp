@@ -45,8 +45,10 @@ int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c, i
   const int64_t v[3] = {int64_t{c.x.raw} - b.x.raw, int64_t{c.y.raw} - b.y.raw,
                         int64_t{c.z.raw} - b.z.raw};
   const int64_t w[3] = {u[0] + v[0], u[1] + v[1], u[2] + v[2]};
+  if (frac_bits < 16 || frac_bits > 24) return -1;
+  const int64_t max_side = int64_t{1} << (frac_bits + kCurvatureMaxSideLog2Mm);
   for (int k = 0; k < 3; ++k) {
-    if (abs64(u[k]) > kCurvatureMaxSideRaw || abs64(v[k]) > kCurvatureMaxSideRaw) return -1;
+    if (abs64(u[k]) > max_side || abs64(v[k]) > max_side) return -1;
   }
   const Scaled cross = norm3(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
                              u[0] * v[1] - u[1] * v[0]);

@@ -13,13 +13,14 @@
 
 namespace fh {
 
-// Largest side of a triplet the kernel accepts (raw): 2^20, 16 mm in Q15.16.
-constexpr int64_t kCurvatureMaxSideRaw = int64_t{1} << 20;
+// Largest side of a triplet the kernel accepts: 16 mm (2^(frac_bits + 4) raw;
+// frac_bits <= 24 keeps the cross product below 2^58).
+constexpr int kCurvatureMaxSideLog2Mm = 4;
 
 // Curvature (LSB 2^-30 /mm, the tunnel tables' unit) of the circle through
 // a, b, c. 0 for collinear points or a repeated point (as the reference);
 // INT32_MAX saturates radii below 0.5 mm; -1 when a side exceeds
-// kCurvatureMaxSideRaw (not a fiber sampled at 1 mm or finer).
+// 16 mm (not a fiber sampled at 1 mm or finer), or frac_bits outside 16..24.
 // frac_bits: the points' format (16 for Q15.16).
 int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c,
                                int frac_bits = 16);

@@ -44,13 +44,17 @@ struct Registration {
 };
 
 // Scratch space (about 40 KB at x3), kept by the caller: no heap, no big stack.
-// Fraction bits of the upsampled fiber the curvature is taken from: Q11.20 keeps
-// the rounding noise of points 1/3 mm apart 16x below Q15.16's.
-constexpr int kCurvatureFracBits = 20;
+// Fraction bits of the upsampled fiber the curvature is taken from. Q8.23
+// (+-256 mm, enough for a 251 mm fiber from its proximal end): the rounding
+// noise of points 1/3 mm apart moves the curvature misfit by about 1e-5 of
+// itself at Q11.20, the size of the gap between two neighbouring placements
+// in the rare near-ties; at Q8.23 it is 8x smaller (Q15.16: 2.7 % of start
+// indices differed from the reference).
+constexpr int kCurvatureFracBits = 23;
 
 struct RegisterWorkspace {
   Vec3P up[kMaxFiberUpsampled];       // Q15.16, for the rigid fits
-  Vec3P up_fine[kMaxFiberUpsampled];  // Q11.20, for the curvature
+  Vec3P up_fine[kMaxFiberUpsampled];  // Q8.23, for the curvature
   int32_t kappa[kMaxFiberUpsampled];
   uint64_t cost[kMaxFiberUpsampled];
   Vec3P segment_hub[kKabschMaxPoints];  // the template points
@@ -58,7 +62,7 @@ struct RegisterWorkspace {
 };
 
 // window_lo/hi: inclusive upsampled window, or -1/-1 for the digit's range.
-// frac_bits (16..kCurvatureFracBits): the points' format; Q11.20 points (from
+// frac_bits (16..kCurvatureFracBits): the points' format; Q8.23 points (from
 // reconstruct_shape) give the curvature their full precision.
 [[nodiscard]] Registration register_fiber(const Vec3P* points, int n,
                                           const TunnelTableView& table, int window_lo,

@@ -45,7 +45,7 @@ void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
 
 UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out, int extra_bits,
                         int first, int last, int in_frac_bits) {
-  if (m < 1 || m > kMaxMultiplier || extra_bits < 0 || extra_bits > 6) {
+  if (m < 1 || m > kMaxMultiplier || extra_bits < 0 || extra_bits > 8) {
     return UpsampleStatus::kBadMultiplier;
   }
   if (in_frac_bits < 16 || in_frac_bits > 24) return UpsampleStatus::kBadMultiplier;

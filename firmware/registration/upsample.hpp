@@ -24,7 +24,7 @@ constexpr int64_t kMaxSecondDifferenceRaw = int64_t{1} << 18;
 enum class UpsampleStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kBadMultiplier,
                                       kOutOfRange };
 
-// out must hold (n - 1) * m + 1 points. extra_bits (0..6): the output carries that many
+// out must hold (n - 1) * m + 1 points. extra_bits (0..8): the output carries that many
 // more fraction bits than the input (Q15.16 -> Q(15-e).(16+e)); the knots are exact.
 // first/last (inclusive, upsampled indices): evaluate only the samples of the
 // knot intervals that touch that range (-1/-1: all); others are left as they are.

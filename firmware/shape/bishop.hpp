@@ -22,7 +22,7 @@ enum class BishopStatus : uint8_t { kOk, kTooFewSamples, kTooManySamples, kCurva
 
 // k1, k2: n samples 1 mm apart (1/mm, Q1.30). points: n outputs, sample 0 at
 // the origin, T0 = +x, N1 = +y, N2 = +z (as the reference). frac_bits (16..24):
-// the points' format, Q15.16 by default; Q11.20 keeps what registration's
+// the points' format, Q15.16 by default; Q8.23 keeps what registration's
 // curvature needs (coordinates must then stay within +-2048 mm).
 [[nodiscard]] BishopStatus integrate_bishop(const int32_t* k1, const int32_t* k2, int n,
                                             Vec3P* points, int frac_bits = 16);
