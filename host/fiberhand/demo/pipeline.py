@@ -45,7 +45,7 @@ from fiberhand.evaluation import (
     score_session,
     session_reference,
 )
-from fiberhand.firmware import fingertip_differences, replay_session
+from fiberhand.firmware import FrameComparison, compare_frames, replay_session, summarize
 from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
 from fiberhand.handmodel import scale_hand
 from fiberhand.parallel import ProgressFn, advancer, run_tasks
@@ -85,9 +85,7 @@ class _FirmwareRun:
     """One recording through the x86 firmware, scored and held against the reference."""
 
     scores: SessionScores
-    tip_diffs_mm: FloatArray  # (frames both solved, 5)
-    index_agree: int  # fiber-frames registered at the same start index
-    index_compared: int  # fiber-frames registered by either side
+    comparison: FrameComparison
     solved_disagreements: int
     not_converged: int
     seconds: float
@@ -171,30 +169,18 @@ def _firmware_run(session: Any, tables: Mapping[str, TunnelTable], shape: Any,
     fw = replay_session(session, tables, shape, placement, fibers=True)
     assert fw.fibers_mm is not None
     scores = score_session(ref, fw.t_ns, fw.fibers_mm, fw.fibers_ok, fw.solved_landmarks_mm)
-    ref_index = np.where(reg.ok, np.round(reg.start_index_mm * multiplier), -1)
-    either = reg.ok | fw.fibers_ok
-    agree = reg.ok & fw.fibers_ok & (ref_index == fw.start_index)
     ref_solved = np.all(np.isfinite(posed.theta), axis=1)
-    return _FirmwareRun(scores, fingertip_differences(posed, fw), int(agree.sum()),
-                        int(either.sum()), int(np.count_nonzero(ref_solved != fw.solved)),
+    return _FirmwareRun(scores, compare_frames(reg, posed, fw, multiplier),
+                        int(np.count_nonzero(ref_solved != fw.solved)),
                         int(np.count_nonzero(fw.solved & ~fw.converged)), fw.seconds,
                         int(fw.t_ns.size))
 
 
 def _fidelity_summary(passes: Sequence[_SessionPass]) -> dict[str, Any]:
     runs = [r.firmware for sp in passes for r in sp.recordings if r.firmware is not None]
-    diffs = np.concatenate([r.tip_diffs_mm.reshape(-1) for r in runs])
-    compared = sum(r.index_compared for r in runs)
-    return {
-        "against": "the float reference on the aligned tables, the same hand and placement",
-        "frames_compared": int(sum(r.tip_diffs_mm.shape[0] for r in runs)),
-        "fingertip_diff_mm_p50": float(np.percentile(diffs, 50)),
-        "fingertip_diff_mm_p99": float(np.percentile(diffs, 99)),
-        "fingertip_diff_mm_max": float(diffs.max()),
-        "fiber_frames_compared": compared,
-        "registration_index_agreement": sum(r.index_agree for r in runs) / max(compared, 1),
-        "solved_disagreements": sum(r.solved_disagreements for r in runs),
-    }
+    fid = summarize([r.comparison for r in runs], sum(r.solved_disagreements for r in runs))
+    return {"against": "the float reference on the aligned tables, the same hand and placement",
+            **fid.as_dict()}
 
 
 def _firmware_timing(passes: Sequence[_SessionPass]) -> dict[str, Any]:
@@ -328,11 +314,15 @@ def _recording_summary(rec: _Recorded) -> dict[str, Any]:
 def _firmware_recording(fw: _FirmwareRun) -> dict[str, Any]:
     s = fw.scores
     fmkpe = float(np.nanmean(s.fmkpe_mm)) if np.isfinite(s.fmkpe_mm).any() else None
-    d = fw.tip_diffs_mm
+    fid = summarize([fw.comparison], fw.solved_disagreements)
     return {"fmkpe_mm": fmkpe,
-            "fingertip_diff_mm_max": float(d.max()) if d.size else None,
-            "registration_index_agreement": fw.index_agree / max(fw.index_compared, 1),
+            "fingertip_diff_mm_max": _finite_or_none(fid.fingertip_diff_mm_max),
+            "registration_flips": fid.registration_flips,
             "x86_replay_us_per_frame": 1e6 * fw.seconds / max(fw.frames, 1)}
+
+
+def _finite_or_none(v: float) -> float | None:
+    return v if np.isfinite(v) else None
 
 
 @dataclass(frozen=True)
