@@ -37,23 +37,12 @@ uint64_t top32(uint64_t v, int* e) {  // v = result * 2^(*e), result < 2^32
   return v >> shift;
 }
 
-}  // namespace
-
-int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c, int frac_bits) {
-  const int64_t u[3] = {int64_t{b.x.raw} - a.x.raw, int64_t{b.y.raw} - a.y.raw,
-                        int64_t{b.z.raw} - a.z.raw};
-  const int64_t v[3] = {int64_t{c.x.raw} - b.x.raw, int64_t{c.y.raw} - b.y.raw,
-                        int64_t{c.z.raw} - b.z.raw};
+// u = b - a, v = c - b (raw), nu = |u|, nv = |v| (norm3): the shared tail.
+int32_t curvature_of(const int64_t (&u)[3], const int64_t (&v)[3], const Scaled& nu,
+                     const Scaled& nv, int frac_bits) {
   const int64_t w[3] = {u[0] + v[0], u[1] + v[1], u[2] + v[2]};
-  if (frac_bits < 16 || frac_bits > 24) return -1;
-  const int64_t max_side = int64_t{1} << (frac_bits + kCurvatureMaxSideLog2Mm);
-  for (int k = 0; k < 3; ++k) {
-    if (abs64(u[k]) > max_side || abs64(v[k]) > max_side) return -1;
-  }
   const Scaled cross = norm3(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
                              u[0] * v[1] - u[1] * v[0]);
-  const Scaled nu = norm3(u[0], u[1], u[2]);
-  const Scaled nv = norm3(v[0], v[1], v[2]);
   const Scaled nw = norm3(w[0], w[1], w[2]);
   if (cross.m == 0 || nu.m == 0 || nv.m == 0 || nw.m == 0) return 0;
   // den = |u| |v| |w| as a 32-bit mantissa and an exponent.
@@ -76,10 +65,43 @@ int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c, i
   return r > static_cast<uint64_t>(INT32_MAX) ? INT32_MAX : static_cast<int32_t>(r);
 }
 
+void side(const Vec3P& from, const Vec3P& to, int64_t (&out)[3]) {
+  out[0] = int64_t{to.x.raw} - from.x.raw;
+  out[1] = int64_t{to.y.raw} - from.y.raw;
+  out[2] = int64_t{to.z.raw} - from.z.raw;
+}
+
+bool side_too_long(const int64_t (&s)[3], int frac_bits) {
+  const int64_t max_side = int64_t{1} << (frac_bits + kCurvatureMaxSideLog2Mm);
+  return abs64(s[0]) > max_side || abs64(s[1]) > max_side || abs64(s[2]) > max_side;
+}
+
+}  // namespace
+
+int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c, int frac_bits) {
+  if (frac_bits < 16 || frac_bits > 24) return -1;
+  int64_t u[3], v[3];
+  side(a, b, u);
+  side(b, c, v);
+  if (side_too_long(u, frac_bits) || side_too_long(v, frac_bits)) return -1;
+  return curvature_of(u, v, norm3(u[0], u[1], u[2]), norm3(v[0], v[1], v[2]), frac_bits);
+}
+
 void discrete_curvature(const Vec3P* points, int n, int32_t* curvature, int frac_bits) {
+  if (n < 3) return;
+  // Each triplet's second side is the next one's first: its norm is reused.
+  int64_t u[3], v[3];
+  side(points[0], points[1], u);
+  Scaled nu = norm3(u[0], u[1], u[2]);
   for (int i = 0; i < kMaxCurvaturePoints - 2; ++i) {
     if (i + 2 >= n) break;
-    curvature[i] = circumcircle_curvature(points[i], points[i + 1], points[i + 2], frac_bits);
+    side(points[i + 1], points[i + 2], v);
+    const Scaled nv = norm3(v[0], v[1], v[2]);
+    const bool bad = frac_bits < 16 || frac_bits > 24 || side_too_long(u, frac_bits) ||
+                     side_too_long(v, frac_bits);
+    curvature[i] = bad ? -1 : curvature_of(u, v, nu, nv, frac_bits);
+    for (int k = 0; k < 3; ++k) u[k] = v[k];
+    nu = nv;
   }
 }
 

@@ -6,6 +6,24 @@ namespace {
 constexpr int kExtra = 10;  // fraction bits of the second derivatives beyond the points'
 constexpr int64_t kOneQ30 = int64_t{1} << 30;
 
+// The Thomas sweep's Q1.30 multipliers 1 / (4 - c[i-1]), c[1] = 0: the same
+// for every coordinate and every fiber, so computed once, at compile time.
+struct SweepMultipliers {
+  int64_t c[kMaxSplineKnots];
+};
+
+constexpr SweepMultipliers make_sweep_multipliers() {
+  SweepMultipliers m{};
+  int64_t prev = 0;
+  for (int i = 2; i < kMaxSplineKnots - 2; ++i) {
+    m.c[i] = (kOneQ30 * kOneQ30) / (4 * kOneQ30 - prev);
+    prev = m.c[i];
+  }
+  return m;
+}
+
+constexpr SweepMultipliers kSweep = make_sweep_multipliers();
+
 // Second derivatives M (scaled by 2^kExtra) of one coordinate; d_i = 6 (y_{i-1} - 2 y_i + y_{i+1}).
 void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
   int64_t d[kMaxSplineKnots];
@@ -18,17 +36,14 @@ void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
   mm[n - 2] = div_round(d[n - 2], 6);
   if (n > 4) {
     // Interior rows i = 2 .. n-3: M_{i-1} + 4 M_i + M_{i+1} = d_i.
-    int64_t cp[kMaxSplineKnots];  // Q1.30 multipliers 1 / (4 - cp[i-1])
+    const int64_t* cp = kSweep.c;
     int64_t dp[kMaxSplineKnots];
-    int64_t prev_c = 0;
     int64_t prev_d = mm[1];
     for (int i = 2; i < kMaxSplineKnots - 2; ++i) {
       if (i > n - 3) break;
-      cp[i] = (kOneQ30 * kOneQ30) / (4 * kOneQ30 - prev_c);
       int64_t rhs = d[i] - prev_d;
       if (i == n - 3) rhs -= mm[n - 2];
       dp[i] = shift_round(rhs * cp[i], 30);
-      prev_c = cp[i];
       prev_d = dp[i];
     }
     mm[n - 3] = dp[n - 3];
