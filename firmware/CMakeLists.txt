@@ -73,7 +73,7 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_register.cpp tests/test_register_golden.cpp
                tests/test_tracker.cpp tests/test_shape_golden.cpp
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
-               tests/test_pipeline.cpp tests/no_heap.cpp)
+               tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_pipeline GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")

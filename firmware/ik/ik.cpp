@@ -438,11 +438,11 @@ bool substitute(const Matrix& a, int n, int64_t* x, int* block) {
   return true;
 }
 
-// Solve (H + 10^mu_exp diag(H) + floor I) step = -g for the n free parameters;
-// step in theta's raw units. False when the damped matrix is not positive
-// definite in fixed point or an intermediate would overflow.
-bool damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const bool* angle,
-                 IkWorkspace* ws, int32_t* step) {
+}  // namespace
+
+// The fixed-point damped solve: see the header and this file's top comment.
+bool fixed_damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const bool* angle,
+                       IkWorkspace* ws, int32_t* step) {
   int e[kIkMaxFree];
   Matrix& a = ws->a;
   int64_t pow10 = 1;
@@ -523,6 +523,8 @@ bool damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const bool* a
   return true;
 }
 
+namespace {
+
 Pos digit_rms(const HandPoseQ& pose, const Vec3P* f, int n, int d, int64_t step) {
   int64_t sum = dist2(pose.locators[kLocatorDistal + d], f[n - 1]);
   int count = 1;
@@ -596,7 +598,7 @@ void make_ik_model(const HandShapeQ& shape, const HubPlacementQ& placement, IkMo
 }
 
 void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&initial)[kParameters],
-              const int32_t* previous, IkWorkspace* ws, IkResult* out) {
+              const int32_t* previous, IkWorkspace* ws, IkResult* out, DampedStepFn solve) {
   for (int p = 0; p < kParameters; ++p) out->theta[p] = initial[p];
   for (Pos& r : out->digit_rms) r = Pos{};
   out->cost = 0;
@@ -624,7 +626,7 @@ void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&init
   while (done < kIkIterations) {
     ++done;
     int32_t step[kIkMaxFree];
-    if (!damped_step(ws->eq[cur], n_free, mu_exp, angle, ws, step)) {
+    if (!solve(ws->eq[cur], n_free, mu_exp, angle, ws, step)) {
       mu_exp = mu_exp < kMuMaxExp ? mu_exp + 1 : kMuMaxExp;
       small_step = false;
       continue;

@@ -84,9 +84,22 @@ int64_t ik_objective(const IkModel& model, const IkFibers& fibers,
                      const int32_t (&theta)[kParameters], const int32_t* previous,
                      IkWorkspace* ws);
 
+// The numeric policy of the IK's linear algebra: solve (H + 10^mu_exp diag(H)
+// + 1e-12 I) step = -g for the n free parameters, from the exact int64 normal
+// equations (LSB 2^-44; angle[i]: parameter i is an angle), writing the step
+// in theta's raw units; false when the solve fails (the caller then damps
+// more). The firmware's is fixed_damped_step (power-of-two scaled Cholesky
+// in Q1.30, block-floating substitution, int64 only); tests plug in float and
+// double versions to separate the fixed-point solve's error from the rest.
+using DampedStepFn = bool (*)(const IkWorkspace::Normal& eq, int n, int mu_exp,
+                              const bool* angle, IkWorkspace* ws, int32_t* step);
+bool fixed_damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const bool* angle,
+                       IkWorkspace* ws, int32_t* step);
+
 // initial: starting theta (the previous solution, or model.cold_start).
 // previous: the previous solution when the previous-frame term applies, else nullptr.
 void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&initial)[kParameters],
-              const int32_t* previous, IkWorkspace* ws, IkResult* out);
+              const int32_t* previous, IkWorkspace* ws, IkResult* out,
+              DampedStepFn solve = fixed_damped_step);
 
 }  // namespace fh

@@ -1,0 +1,128 @@
+// The IK's numeric policy: the damped solve in fixed point (the firmware's),
+// in double and in float, on the same fixed-point normal equations of the
+// IK golden frames. What differs between the fixed and double runs is the
+// fixed-point solve's own error; what remains between the double run and the
+// float reference is the rest (fixed-point FK, residual rows, inputs).
+// (The float and double solves live here, outside the firmware libraries,
+// which are built without floating point.)
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "ik/ik.hpp"
+#include "tests/golden_io.hpp"
+
+namespace {
+
+// Plain Cholesky in T of the damped system, as the reference's numpy solve.
+template <typename T>
+bool float_damped_step(const fh::IkWorkspace::Normal& eq, int n, int mu_exp, const bool* angle,
+                       fh::IkWorkspace* /*ws*/, int32_t* step) {
+  const T lsb = static_cast<T>(std::ldexp(1.0, -44));
+  const T mu = static_cast<T>(std::pow(10.0, mu_exp));
+  T a[fh::kIkMaxFree][fh::kIkMaxFree];
+  T x[fh::kIkMaxFree];
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < n; ++j) a[i][j] = static_cast<T>(eq.h[i][j]) * lsb;
+    a[i][i] += mu * a[i][i] + static_cast<T>(1e-12);
+    x[i] = -static_cast<T>(eq.g[i]) * lsb;
+  }
+  for (int j = 0; j < n; ++j) {
+    T s = a[j][j];
+    for (int k = 0; k < j; ++k) s -= a[j][k] * a[j][k];
+    if (!(s > 0)) return false;
+    a[j][j] = std::sqrt(s);
+    for (int i = j + 1; i < n; ++i) {
+      T t = a[i][j];
+      for (int k = 0; k < j; ++k) t -= a[i][k] * a[j][k];
+      a[i][j] = t / a[j][j];
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < i; ++k) x[i] -= a[i][k] * x[k];
+    x[i] /= a[i][i];
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    for (int k = i + 1; k < n; ++k) x[i] -= a[k][i] * x[k];
+    x[i] /= a[i][i];
+  }
+  for (int i = 0; i < n; ++i) {
+    const double raw = std::ldexp(static_cast<double>(x[i]), angle[i] ? 28 : 16);
+    if (!std::isfinite(raw) || std::fabs(raw) >= 2147483647.0) return false;
+    step[i] = static_cast<int32_t>(std::lround(raw));
+  }
+  return true;
+}
+
+double diff_mm(const fh::Vec3P& a, const fh::Vec3P& b) {
+  const double dx = (a.x.raw - b.x.raw) / 65536.0, dy = (a.y.raw - b.y.raw) / 65536.0,
+               dz = (a.z.raw - b.z.raw) / 65536.0;
+  return std::sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+double diff_mm(const fh::Vec3P& a, const double* b) {
+  const double dx = a.x.raw / 65536.0 - b[0], dy = a.y.raw / 65536.0 - b[1],
+               dz = a.z.raw / 65536.0 - b[2];
+  return std::sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+constexpr int kTips[5] = {4, 8, 12, 16, 20};
+
+struct PolicyRun {
+  double worst_vs_fixed = 0.0;
+  double worst_vs_reference = 0.0;
+};
+
+TEST(IkPolicy, FixedDoubleAndFloatSolvesAgree) {
+  const std::vector<uint8_t> blob = fh::test::read_golden("ik.bin");
+  const uint8_t* p = blob.data() + 6;
+  const int records = fh::test::get<uint16_t>(p);
+  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  static fh::IkModel model;
+  fh::make_ik_model(h.shape, h.placement, &model);
+  static fh::IkWorkspace ws;
+  static fh::Vec3P storage[5][fh::kIkMaxFiberPoints];
+  static fh::HandPoseQ pose_fixed, pose_other;
+  PolicyRun as_double, as_float;
+  for (int r = 0; r < records; ++r) {
+    const fh::test::IkRecord rec = fh::test::get_ik_record(p, h.n_points, storage);
+    const int32_t* prev = rec.has_previous ? rec.previous : nullptr;
+    fh::IkResult fixed{}, other{};
+    fh::solve_ik(model, rec.fibers, rec.initial, prev, &ws, &fixed);
+    fh::forward(model.shape, fixed.theta, &pose_fixed);
+    for (auto [run, fn] : {std::pair<PolicyRun*, fh::DampedStepFn>{&as_double, float_damped_step<double>},
+                           std::pair<PolicyRun*, fh::DampedStepFn>{&as_float, float_damped_step<float>}}) {
+      fh::solve_ik(model, rec.fibers, rec.initial, prev, &ws, &other, fn);
+      fh::forward(model.shape, other.theta, &pose_other);
+      for (int t : kTips) {
+        run->worst_vs_fixed = std::fmax(run->worst_vs_fixed,
+                                        diff_mm(pose_other.landmarks[t], pose_fixed.landmarks[t]));
+        run->worst_vs_reference = std::fmax(run->worst_vs_reference,
+                                            diff_mm(pose_other.landmarks[t], rec.landmarks[t]));
+      }
+    }
+  }
+  RecordProperty("double_vs_fixed_mm", std::to_string(as_double.worst_vs_fixed));
+  RecordProperty("double_vs_reference_mm", std::to_string(as_double.worst_vs_reference));
+  RecordProperty("float_vs_fixed_mm", std::to_string(as_float.worst_vs_fixed));
+  RecordProperty("float_vs_reference_mm", std::to_string(as_float.worst_vs_reference));
+  std::printf("IK policy, fingertips over %d frames: double solve vs fixed %.2e mm, vs reference "
+              "%.2e mm; float solve vs fixed %.2e mm, vs reference %.2e mm\n",
+              records, as_double.worst_vs_fixed, as_double.worst_vs_reference,
+              as_float.worst_vs_fixed, as_float.worst_vs_reference);
+  // Measured: all three solves land within 1e-4 mm of each other. Gauss-Newton
+  // corrects a step's error at the next iteration, so even a float solve of
+  // normal equations with condition numbers near 1e6 is no worse; what
+  // separates the firmware from the reference (~5e-5 mm) is the fixed-point
+  // FK and residual rows, not the linear algebra.
+  EXPECT_LE(as_double.worst_vs_fixed, 1e-3);
+  EXPECT_LE(as_float.worst_vs_fixed, 1e-3);
+  EXPECT_LE(as_double.worst_vs_reference, 1e-3);
+}
+
+}  // namespace
