@@ -175,14 +175,10 @@ bool normalize(const V3& v, Unit (&out)[3]) {
   uint64_t n2 = 0;
   for (int64_t c : v.v) n2 += static_cast<uint64_t>(c * c);  // components below 2^31
   if (n2 == 0) return false;
-  // Scale so n2 uses 60-61 bits: the root then has 30 significant bits.
-  const int lz = clz64(n2);
-  const int up = (lz - 2) & ~1;  // even shift keeps the root exact in powers of two
-  const uint64_t norm = isqrt64(n2 << up);  // |v| x 2^(up/2)
+  // v / |v| = v m 2^-e (rsqrt64): |v_a| < 2^27 and m <= 2^31, so the product is exact.
+  const Rsqrt r = rsqrt64(n2);
   for (int a = 0; a < 3; ++a) {
-    const int64_t num = v.v[a] * (int64_t{1} << (up / 2));
-    // |num| <= norm < 2^31, so num 2^30 stays below 2^61.
-    out[a] = Unit{saturate32(div_round(num * (int64_t{1} << 30), static_cast<int64_t>(norm)))};
+    out[a] = Unit{saturate32(shift_round(v.v[a] * int64_t{r.m}, r.e - 30))};
   }
   return true;
 }

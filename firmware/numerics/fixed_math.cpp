@@ -67,6 +67,57 @@ constexpr RootSeeds kRootSeeds = make_root_seeds();
 
 }  // namespace
 
+namespace {
+
+// floor(sqrt(v)) by bisection, for the compile-time seed table only.
+constexpr uint64_t floor_sqrt_const(uint64_t v) {
+  uint64_t lo = 0, hi = uint64_t{1} << 32;
+  for (int i = 0; i < 34; ++i) {
+    const uint64_t mid = lo + (hi - lo + 1) / 2;
+    if (mid * mid <= v) {
+      lo = mid;
+    } else {
+      hi = mid - 1;
+    }
+  }
+  return lo;
+}
+
+// 1 / sqrt(x) in Q2.30 at the middle of each top-byte interval of x in [1/4, 1):
+// x ~ (t + 1/2) / 256, so 2^30 / sqrt(x) = sqrt(2^69 / (2t + 1)).
+struct RsqrtSeeds {
+  uint32_t v[256];
+};
+
+constexpr RsqrtSeeds make_rsqrt_seeds() {
+  RsqrtSeeds s{};
+  for (int t = 64; t < 256; ++t) {
+    s.v[t] = static_cast<uint32_t>(
+        16 * floor_sqrt_const((uint64_t{1} << 61) / static_cast<uint64_t>(2 * t + 1)));
+  }
+  return s;
+}
+
+constexpr RsqrtSeeds kRsqrtSeeds = make_rsqrt_seeds();
+
+}  // namespace
+
+Rsqrt rsqrt64(uint64_t n) {
+  if (n == 0) return {0, 0};
+  // nn = n 2^s in [2^62, 2^64) (s even), x = nn / 2^64 in [1/4, 1), m = top 32 bits.
+  const int s = clz64(n) & ~1;
+  const uint64_t nn = n << s;
+  const uint64_t m = nn >> 32;
+  int64_t y = kRsqrtSeeds.v[nn >> 56];  // Q2.30, in (2^30, 2^31]
+  for (int i = 0; i < 3; ++i) {  // 8 -> 16 -> 29 -> 30 bits
+    const uint64_t y2 = static_cast<uint64_t>(y * y) >> 30;    // y^2 < 2^62
+    const int64_t xy2 = static_cast<int64_t>((m * y2) >> 32);  // m < 2^32, y2 <= 2^32
+    y = (y * ((int64_t{3} << 30) - xy2)) >> 31;
+  }
+  // 1 / sqrt(n) = 2^(s/2) / sqrt(nn) = (y / 2^30) 2^(s/2 - 32).
+  return {static_cast<uint32_t>(y), 62 - s / 2};
+}
+
 uint32_t isqrt64(uint64_t n) {
   if (n == 0) return 0;
   // Normalise by an even shift to [2^62, 2^64); the seed table's overestimate,

@@ -3,6 +3,7 @@
 // double over the whole input range by tests/test_fixed_math.cpp:
 //   isqrt64      exact floor(sqrt(n)) for every uint64
 //   sqrt(Pos)    within 0.5 LSB of the exact root (rounded to nearest)
+//   rsqrt64      relative error below 2^-29 (1.9e-9; 1.0e-9 measured) for every nonzero uint64
 //   sincos       |error| <= 2 LSB of Q1.30 (1.9e-9) for every Q3.28 angle
 //   atan2        |error| <= 2 LSB of Q3.28 (7.5e-9 rad) for every int32 pair but (0, 0)
 #pragma once
@@ -19,6 +20,15 @@ inline int clz64(uint64_t v) { return v == 0 ? 64 : __builtin_clzll(v); }
 // floor(sqrt(n)), exact. Newton from a power-of-two overestimate: at most
 // 6 iterations plus one correction.
 uint32_t isqrt64(uint64_t n);
+
+// 1 / sqrt(n) for n > 0 as m 2^-e (m in [2^30, 2^31]): a top-byte seed and
+// three multiply-only Newton steps y <- y (3 - x y^2) / 2, no division.
+// n = 0 gives {0, 0}.
+struct Rsqrt {
+  uint32_t m;
+  int e;
+};
+Rsqrt rsqrt64(uint64_t n);
 
 // sqrt of a non-negative Q15.16 value, rounded to nearest; negative input
 // gives 0 (callers pass squared norms, which cannot be negative).

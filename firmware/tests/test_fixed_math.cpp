@@ -27,6 +27,30 @@ bool is_floor_sqrt(uint64_t n, uint64_t r) {
   return r == 0xFFFFFFFFULL || (r + 1) * (r + 1) > n;
 }
 
+TEST(Rsqrt64, RelativeErrorBelowTwoToTheMinus29) {
+  double worst = 0.0;
+  const auto check = [&worst](uint64_t n) {
+    const fh::Rsqrt r = fh::rsqrt64(n);
+    ASSERT_GE(r.m, 1U << 30);
+    ASSERT_LE(r.m, 1U << 31);
+    const double got = std::ldexp(static_cast<double>(r.m), -r.e);
+    const double want = static_cast<double>(1.0L / std::sqrt(static_cast<long double>(n)));
+    worst = std::fmax(worst, std::fabs(got - want) / want);
+  };
+  for (uint64_t n = 1; n < (1U << 16); ++n) check(n);
+  std::mt19937_64 rng(5);
+  for (int i = 0; i < 200000; ++i) check((rng() >> (rng() % 64)) | 1U);
+  for (int k = 0; k < 64; ++k) {
+    const uint64_t p = uint64_t{1} << k;
+    check(p);
+    check(p + (p - 1));  // just below the next power of two
+  }
+  check(~uint64_t{0});
+  RecordProperty("relative_error_max", sci(worst));
+  EXPECT_LT(worst, std::ldexp(1.0, -29));
+  EXPECT_EQ(fh::rsqrt64(0).m, 0U);
+}
+
 TEST(Isqrt64, ExactEverywhere) {
   for (uint64_t n = 0; n < (1U << 20); ++n) ASSERT_TRUE(is_floor_sqrt(n, fh::isqrt64(n))) << n;
   std::mt19937_64 rng(3);
