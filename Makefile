@@ -57,10 +57,10 @@ test-host: $(STAMP) firmware
 
 # Firmware, x86-64 host build (firmware/README.md): cmake + GoogleTest via ctest.
 FW_BUILD := build/firmware-host
-FW_TOOLS := cmake g++ libgtest-dev
+FW_TOOLS := cmake g++ libgtest-dev libeigen3-dev
 firmware:
 	@command -v cmake >/dev/null && command -v g++ >/dev/null && \
-	  test -f /usr/include/gtest/gtest.h || { \
+	  test -f /usr/include/gtest/gtest.h && test -d /usr/include/eigen3 || { \
 	  echo "installing $(FW_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FW_TOOLS); }
 	cmake -S firmware -B $(FW_BUILD) -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(FW_BUILD) -j2

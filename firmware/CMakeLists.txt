@@ -67,6 +67,9 @@ target_compile_options(fh_bench PRIVATE ${FH_WARNINGS})
 
 enable_testing()
 find_package(GTest REQUIRED)
+# Eigen (Debian's libeigen3-dev) for the tests' floating-point policies; the
+# fixed-point libraries do not use its decompositions.
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/test_kabsch.cpp
                tests/test_tunnel_table.cpp tests/test_curvature.cpp tests/test_upsample.cpp
@@ -74,8 +77,9 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_tracker.cpp tests/test_shape_golden.cpp
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/no_heap.cpp)
-target_link_libraries(fh_tests PRIVATE fh_pipeline GTest::gtest_main)
+target_link_libraries(fh_tests PRIVATE fh_pipeline Eigen3::Eigen GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
-target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden")
+target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden"
+                           EIGEN_NO_MALLOC)
 include(GoogleTest)
 gtest_discover_tests(fh_tests)

@@ -14,45 +14,36 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+
 #include "ik/ik.hpp"
 #include "tests/golden_io.hpp"
 
 namespace {
 
-// Plain Cholesky in T of the damped system, as the reference's numpy solve.
+// The damped system solved by Eigen's Cholesky (LLT) in T, as the
+// reference's numpy solve; fixed-size storage, no heap (EIGEN_NO_MALLOC).
 template <typename T>
 bool float_damped_step(const fh::IkWorkspace::Normal& eq, int n, int mu_exp, const bool* angle,
                        fh::IkWorkspace* /*ws*/, int32_t* step) {
+  using Matrix = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, 0, fh::kIkMaxFree,
+                               fh::kIkMaxFree>;
+  using Vector = Eigen::Matrix<T, Eigen::Dynamic, 1, 0, fh::kIkMaxFree, 1>;
   const T lsb = static_cast<T>(std::ldexp(1.0, -44));
   const T mu = static_cast<T>(std::pow(10.0, mu_exp));
-  T a[fh::kIkMaxFree][fh::kIkMaxFree];
-  T x[fh::kIkMaxFree];
+  Matrix a(n, n);
+  Vector g(n);
   for (int i = 0; i < n; ++i) {
-    for (int j = 0; j < n; ++j) a[i][j] = static_cast<T>(eq.h[i][j]) * lsb;
-    a[i][i] += mu * a[i][i] + static_cast<T>(1e-12);
-    x[i] = -static_cast<T>(eq.g[i]) * lsb;
+    for (int j = 0; j < n; ++j) a(i, j) = static_cast<T>(eq.h[i][j]) * lsb;
+    a(i, i) += mu * a(i, i) + static_cast<T>(1e-12);
+    g(i) = -static_cast<T>(eq.g[i]) * lsb;
   }
-  for (int j = 0; j < n; ++j) {
-    T s = a[j][j];
-    for (int k = 0; k < j; ++k) s -= a[j][k] * a[j][k];
-    if (!(s > 0)) return false;
-    a[j][j] = std::sqrt(s);
-    for (int i = j + 1; i < n; ++i) {
-      T t = a[i][j];
-      for (int k = 0; k < j; ++k) t -= a[i][k] * a[j][k];
-      a[i][j] = t / a[j][j];
-    }
-  }
+  const Eigen::LLT<Matrix> llt(a);
+  if (llt.info() != Eigen::Success) return false;
+  const Vector x = llt.solve(g);
   for (int i = 0; i < n; ++i) {
-    for (int k = 0; k < i; ++k) x[i] -= a[i][k] * x[k];
-    x[i] /= a[i][i];
-  }
-  for (int i = n - 1; i >= 0; --i) {
-    for (int k = i + 1; k < n; ++k) x[i] -= a[k][i] * x[k];
-    x[i] /= a[i][i];
-  }
-  for (int i = 0; i < n; ++i) {
-    const double raw = std::ldexp(static_cast<double>(x[i]), angle[i] ? 28 : 16);
+    const double raw = std::ldexp(static_cast<double>(x(i)), angle[i] ? 28 : 16);
     if (!std::isfinite(raw) || std::fabs(raw) >= 2147483647.0) return false;
     step[i] = static_cast<int32_t>(std::lround(raw));
   }
