@@ -74,8 +74,8 @@ class Accumulator {
  public:
   Accumulator(IkWorkspace::Normal* eq, const int8_t* slot, int n_free)
       : eq_(eq), slot_(slot), n_free_(n_free) {
-    for (int a = 0; a < n_free; ++a) {
-      for (int b = 0; b < n_free; ++b) eq->h[a][b] = 0;
+    for (int a = 0; a < kIkMaxFree && a < n_free; ++a) {
+      for (int b = 0; b < kIkMaxFree && b < n_free; ++b) eq->h[a][b] = 0;
       eq->g[a] = 0;
     }
     eq->cost = 0;
@@ -85,16 +85,16 @@ class Accumulator {
     int s[kParameters];
     int64_t v[kParameters];
     int m = 0;
-    for (int k = 0; k < row.n; ++k) {
+    for (int k = 0; k < kParameters && k < row.n; ++k) {
       const int sl = slot_[row.param[k]];
       if (sl < 0 || row.j[k] == 0) continue;
       s[m] = sl;
       v[m] = row.j[k];
       ++m;
     }
-    for (int a = 0; a < m; ++a) {
+    for (int a = 0; a < kParameters && a < m; ++a) {
       eq_->g[s[a]] += v[a] * row.r;
-      for (int b = 0; b < m; ++b) eq_->h[s[a]][s[b]] += v[a] * v[b];
+      for (int b = 0; b < kParameters && b < m; ++b) eq_->h[s[a]][s[b]] += v[a] * v[b];
     }
   }
   int n_free() const { return n_free_; }
@@ -152,7 +152,7 @@ void point_rows(const HandPoseQ& pose, int digit, int segment, const Vec3P& poin
   const int np = moving_params(digit, segment, params);
   // Columns in Q11.20 mm/rad: the tangent projection's Q1.30 products stay below 2^61.
   V3 cols[kParameters];
-  for (int k = 0; k < np; ++k) {
+  for (int k = 0; k < kParameters && k < np; ++k) {
     cols[k] = point_column(pose, params[k], point);
     for (int64_t& v : cols[k].v) v = shift_round(v, 26);
     if (tangent != nullptr) {
@@ -165,7 +165,9 @@ void point_rows(const HandPoseQ& pose, int digit, int segment, const Vec3P& poin
   for (int a = 0; a < 3; ++a) {
     Row row;
     row.r = scaled(residual_q16.v[a], kPosBits, c);
-    for (int k = 0; k < np; ++k) row.add(params[k], scaled(cols[k].v[a], 20, c));
+    for (int k = 0; k < kParameters && k < np; ++k) {
+      row.add(params[k], scaled(cols[k].v[a], 20, c));
+    }
     acc->add(row);
   }
 }
@@ -199,7 +201,7 @@ int64_t dist2(const Vec3P& a, const Vec3P& b) {
 // The longest segment of a polyline, raw, rounded up (the nearest-sample search's step).
 int64_t longest_segment(const Vec3P* pts, int n) {
   int64_t worst = 0;
-  for (int i = 1; i < n; ++i) {
+  for (int i = 1; i < kIkMaxFiberPoints && i < n; ++i) {
     const int64_t d = dist2(pts[i], pts[i - 1]);
     worst = d > worst ? d : worst;
   }
@@ -215,7 +217,7 @@ Nearest nearest_on_polyline(const Vec3P* pts, int n, const Vec3P& y, int64_t ste
   int best_i = *hint >= 0 && *hint < n ? *hint : 0;
   int64_t best = dist2(pts[best_i], y);
   int64_t best_root = int64_t{isqrt64(static_cast<uint64_t>(best))} + 1;  // > |p - y|
-  for (int i = 0; i < n;) {
+  for (int i = 0; i < kIkMaxFiberPoints && i < n;) {
     const int64_t d = dist2(pts[i], y);
     if (d < best || (d == best && i < best_i)) {
       best = d;
@@ -304,7 +306,7 @@ void evaluate(const Problem& pb, const int32_t (&theta)[kParameters], HandPoseQ*
     for (int a = 0; a < 3; ++a) {
       Row row;
       row.r = scaled(int64_t{u[a].raw} - dir[a].raw, 30, kOne);
-      for (int k = 0; k < np; ++k) {
+      for (int k = 0; k < kParameters && k < np; ++k) {
         const int p = params[k];
         if (!is_angle(p)) continue;
         const Unit(&w)[3] = pose->joint_axis[p];
@@ -351,12 +353,14 @@ void evaluate(const Problem& pb, const int32_t (&theta)[kParameters], HandPoseQ*
   int params[kParameters];
   const int np = moving_params(0, -1, params);
   V3 cols[6];
-  for (int k = 0; k < np; ++k) cols[k] = point_column(*pose, params[k], dorsum);
+  for (int k = 0; k < kParameters && k < np; ++k) cols[k] = point_column(*pose, params[k], dorsum);
   for (int a = 0; a < 4; ++a) {
     const int axis = a < 3 ? a : 2;
     Row row;
     row.r = scaled(dp.v[axis], kPosBits, kDorsumPosition);
-    for (int k = 0; k < np; ++k) row.add(params[k], scaled(cols[k].v[axis], 46, kDorsumPosition));
+    for (int k = 0; k < kParameters && k < np; ++k) {
+      row.add(params[k], scaled(cols[k].v[axis], 46, kDorsumPosition));
+    }
     acc.add(row);
   }
   // Previous frame and joint limits, per free parameter.
@@ -397,7 +401,7 @@ using Matrix = int64_t[kIkMaxFree][kIkMaxFree];
 bool substitute_one(const Matrix& a, bool transposed, int k0, int k1, int64_t* x, int i) {
   int64_t t;
   if (__builtin_mul_overflow(x[i], int64_t{1} << 30, &t)) return false;
-  for (int k = k0; k < k1; ++k) {
+  for (int k = k0; k < kIkMaxFree && k < k1; ++k) {
     if (!checked_mul_sub(t, transposed ? a[k][i] : a[i][k], x[k], &t)) return false;
   }
   const int64_t v = div_round(t, a[i][i]);
@@ -418,15 +422,15 @@ bool substitute(const Matrix& a, int n, int64_t* x, int* block) {
     if (shifts == kMaxBlockShifts) return false;
     ++shifts;
     *block += kBlockStep;
-    for (int k = 0; k < n; ++k) x[k] = shift_round(x[k], kBlockStep);
+    for (int k = 0; k < kIkMaxFree && k < n; ++k) x[k] = shift_round(x[k], kBlockStep);
     return true;
   };
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < kIkMaxFree && i < n; ++i) {
     while (!substitute_one(a, false, 0, i, x, i)) {
       if (!rescale()) return false;
     }
   }
-  for (int i = n - 1; i >= 0; --i) {
+  for (int i = n - 1; i >= 0 && i < kIkMaxFree; --i) {
     while (!substitute_one(a, true, i + 1, n, x, i)) {
       if (!rescale()) return false;
     }
@@ -442,9 +446,9 @@ bool fixed_damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const b
   int e[kIkMaxFree];
   Matrix& a = ws->a;
   int64_t pow10 = 1;
-  for (int k = 0; k < (mu_exp < 0 ? -mu_exp : mu_exp); ++k) pow10 *= 10;
+  for (int k = 0; k < kMuMaxExp - kMuMinExp && k < (mu_exp < 0 ? -mu_exp : mu_exp); ++k) pow10 *= 10;
   int64_t diag[kIkMaxFree];
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < kIkMaxFree && i < n; ++i) {
     const int64_t h = eq.h[i][i];
     int64_t damp;
     if (mu_exp < 0) {
@@ -461,26 +465,26 @@ bool fixed_damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const b
     e[i] = excess >= 0 ? (excess + 1) / 2 : -((-excess) / 2);
   }
   // A = D H D with D = 2^-e: unit-ish diagonal, |A_ij| <= sqrt(A_ii A_jj) <= 2^30.
-  for (int i = 0; i < n; ++i) {
-    for (int j = 0; j < n; ++j) {
+  for (int i = 0; i < kIkMaxFree && i < n; ++i) {
+    for (int j = 0; j < kIkMaxFree && j < n; ++j) {
       const int64_t h = i == j ? diag[i] : eq.h[i][j];
       const int s = e[i] + e[j];
       a[i][j] = s >= 0 ? shift_round(h, s) : h * (int64_t{1} << (-s));
     }
   }
   // Cholesky in Q1.30: A = L L^T, L in the lower triangle of a.
-  for (int j = 0; j < n; ++j) {
+  for (int j = 0; j < kIkMaxFree && j < n; ++j) {
     int64_t s = a[j][j] * (int64_t{1} << 30);
-    for (int k = 0; k < j; ++k) {
+    for (int k = 0; k < kIkMaxFree && k < j; ++k) {
       if (!checked_mul_sub(s, a[j][k], a[j][k], &s)) return false;
     }
     if (s <= 0) return false;
     const int64_t ljj = isqrt64(static_cast<uint64_t>(s));
     if (ljj == 0) return false;
     a[j][j] = ljj;
-    for (int i = j + 1; i < n; ++i) {
+    for (int i = j + 1; i < kIkMaxFree && i < n; ++i) {
       int64_t t = a[i][j] * (int64_t{1} << 30);
-      for (int k = 0; k < j; ++k) {
+      for (int k = 0; k < kIkMaxFree && k < j; ++k) {
         if (!checked_mul_sub(t, a[i][k], a[j][k], &t)) return false;
       }
       a[i][j] = div_round(t, ljj);
@@ -488,25 +492,25 @@ bool fixed_damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const b
   }
   // b = D g 2^-s with one shared s: max |b| about 2^29.
   int top = std::numeric_limits<int>::min();
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < kIkMaxFree && i < n; ++i) {
     if (eq.g[i] == 0) continue;
     const int bits = bit_length(static_cast<uint64_t>(abs64(eq.g[i]))) - e[i];
     if (bits > top) top = bits;
   }
   if (top == std::numeric_limits<int>::min()) {
-    for (int i = 0; i < n; ++i) step[i] = 0;
+    for (int i = 0; i < kIkMaxFree && i < n; ++i) step[i] = 0;
     return true;
   }
   const int shared = top - 29;
   int64_t (&x)[kIkMaxFree] = ws->x;
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < kIkMaxFree && i < n; ++i) {
     const int s = e[i] + shared;
     x[i] = s >= 0 ? shift_round(eq.g[i], s) : eq.g[i] * (int64_t{1} << (-s));
   }
   int block = 0;
   if (!substitute(a, n, x, &block)) return false;
   // step = -z 2^(shared - e - 30) in rad or mm, to Q3.28 / Q15.16.
-  for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < kIkMaxFree && i < n; ++i) {
     const int s = shared + block - e[i] - 30 + (angle[i] ? kAngleBits : kPosBits);
     int64_t v;
     if (s <= 0) {
@@ -630,7 +634,7 @@ void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&init
     int32_t candidate[kParameters];
     for (int p = 0; p < kParameters; ++p) candidate[p] = theta[p];
     small_step = true;
-    for (int i = 0; i < n_free; ++i) {
+    for (int i = 0; i < kIkMaxFree && i < n_free; ++i) {
       const int p = free_param[i];
       candidate[p] = saturate32(int64_t{theta[p]} + step[i]);
       small_step = small_step && abs64(step[i]) < (angle[i] ? kStepTolAngleRaw : kStepTolMmRaw);
@@ -646,7 +650,9 @@ void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&init
     if (small_step) break;
   }
   bool gradient_small = true;
-  for (int i = 0; i < n_free; ++i) gradient_small = gradient_small && abs64(ws->eq[cur].g[i]) < kGradientTolRaw;
+  for (int i = 0; i < kIkMaxFree && i < n_free; ++i) {
+    gradient_small = gradient_small && abs64(ws->eq[cur].g[i]) < kGradientTolRaw;
+  }
   for (int p = 0; p < kParameters; ++p) out->theta[p] = theta[p];
   out->cost = ws->eq[cur].cost;
   out->iterations = done;
