@@ -5,30 +5,11 @@
 namespace fh {
 namespace {
 
-// value = m * 2^e with m in [2^31, 2^32), or m = 0.
+// value = m * 2^e (m = 0 for zero).
 struct Scaled {
   uint64_t m;
   int e;
 };
-
-// sqrt(x^2 + y^2 + z^2) for components below 2^62 in magnitude.
-Scaled norm3(int64_t x, int64_t y, int64_t z) {
-  int64_t big = abs64(x);
-  if (abs64(y) > big) big = abs64(y);
-  if (abs64(z) > big) big = abs64(z);
-  if (big == 0) return {0, 0};
-  // components >> k below 2^31: squares sum below 2^64
-  const int bits = 64 - clz64(static_cast<uint64_t>(big));
-  const int k = bits > 31 ? bits - 31 : 0;
-  const uint64_t ux = static_cast<uint64_t>(abs64(x) >> k);
-  const uint64_t uy = static_cast<uint64_t>(abs64(y) >> k);
-  const uint64_t uz = static_cast<uint64_t>(abs64(z) >> k);
-  uint64_t s = ux * ux + uy * uy + uz * uz;
-  // s << 2j in [2^62, 2^64): the root has 32 bits (s > 0: big > 0)
-  const int j = clz64(s) / 2;
-  s <<= 2 * j;
-  return {isqrt64(s), k - j};
-}
 
 uint64_t top32(uint64_t v, int* e) {  // v = result * 2^(*e), result < 2^32
   const int bits = 64 - clz64(v);
@@ -37,31 +18,52 @@ uint64_t top32(uint64_t v, int* e) {  // v = result * 2^(*e), result < 2^32
   return v >> shift;
 }
 
-// u = b - a, v = c - b (raw), nu = |u|, nv = |v| (norm3): the shared tail.
-int32_t curvature_of(const int64_t (&u)[3], const int64_t (&v)[3], const Scaled& nu,
-                     const Scaled& nv, int frac_bits) {
+// x^2 + y^2 + z^2 = m 2^e (components below 2^62; exact below 2^31).
+Scaled squared_norm(int64_t x, int64_t y, int64_t z) {
+  int64_t big = abs64(x);
+  if (abs64(y) > big) big = abs64(y);
+  if (abs64(z) > big) big = abs64(z);
+  const int bits = 64 - clz64(static_cast<uint64_t>(big));
+  const int k = bits > 31 ? bits - 31 : 0;
+  const uint64_t ux = static_cast<uint64_t>(abs64(x) >> k);
+  const uint64_t uy = static_cast<uint64_t>(abs64(y) >> k);
+  const uint64_t uz = static_cast<uint64_t>(abs64(z) >> k);
+  return {ux * ux + uy * uy + uz * uz, 2 * k};
+}
+
+// u = b - a, v = c - b (raw), su = |u|^2, sv = |v|^2: kappa^2 = 4 |u x v|^2 /
+// (|u|^2 |v|^2 |w|^2) with 32-bit mantissas, then one square root.
+int32_t curvature_of(const int64_t (&u)[3], const int64_t (&v)[3], const Scaled& su,
+                     const Scaled& sv, int frac_bits) {
   const int64_t w[3] = {u[0] + v[0], u[1] + v[1], u[2] + v[2]};
-  const Scaled cross = norm3(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
-                             u[0] * v[1] - u[1] * v[0]);
-  const Scaled nw = norm3(w[0], w[1], w[2]);
-  if (cross.m == 0 || nu.m == 0 || nv.m == 0 || nw.m == 0) return 0;
-  // den = |u| |v| |w| as a 32-bit mantissa and an exponent.
-  int e1 = 0;
-  const uint64_t uv = top32(nu.m * nv.m, &e1);
-  int e2 = 0;
-  const uint64_t den = top32(uv * nw.m, &e2);
-  const int den_e = nu.e + nv.e + e1 + nw.e + e2;
-  // kappa_raw = 2 |c| / den * 2^(F + 30) (raw units: mm * 2^F; result LSB 2^-30 /mm).
-  const uint64_t q = (cross.m << 31) / den;  // ratio * 2^31, q < 2^33
-  int shift = cross.e - den_e + 1 + frac_bits + 30 - 31;  // kappa_raw = q * 2^shift
-  if (shift >= 0) {
-    if (shift >= 32) return INT32_MAX;
-    const uint64_t r = q << shift;  // q < 2^33: no overflow below 2^64
-    return r > static_cast<uint64_t>(INT32_MAX) ? INT32_MAX : static_cast<int32_t>(r);
+  const Scaled cross = squared_norm(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                                    u[0] * v[1] - u[1] * v[0]);
+  const Scaled sw = squared_norm(w[0], w[1], w[2]);
+  if (cross.m == 0 || su.m == 0 || sv.m == 0 || sw.m == 0) return 0;
+  int e_u = 0, e_v = 0, e_w = 0, e_uv = 0, e_d = 0, e_c = 0;
+  const uint64_t mu = top32(su.m, &e_u);
+  const uint64_t mv = top32(sv.m, &e_v);
+  const uint64_t mw = top32(sw.m, &e_w);
+  const uint64_t uv = top32(mu * mv, &e_uv);
+  const uint64_t den = top32(uv * mw, &e_d);
+  const uint64_t num = top32(cross.m, &e_c);
+  const int den_e = su.e + e_u + sv.e + e_v + sw.e + e_w + e_uv + e_d;
+  // Normalise both to 32 significant bits so the quotient keeps 31-33.
+  const int nshift = clz64(num) - 32;
+  const int dshift = clz64(den) - 32;
+  const uint64_t q = ((num << nshift) << 31) / (den << dshift);  // < 2^33
+  // kappa_raw = 2 sqrt(q 2^E) 2^(F + 30) = sqrt(q 2^T) (raw: mm 2^F; LSB 2^-30 /mm).
+  const int t = (cross.e + e_c - nshift) - (den_e - dshift) - 31 + 2 * frac_bits + 62;
+  int up = clz64(q) & ~1;  // q << up in [2^62, 2^64), even
+  if (((t - up) & 1) != 0) up -= 1;  // keep the exponent even
+  const uint64_t root = isqrt64(q << up);
+  const int half = (t - up) / 2;  // kappa_raw = root 2^half
+  if (half >= 0) {
+    if (half >= 32 || root > (static_cast<uint64_t>(INT32_MAX) >> half)) return INT32_MAX;
+    return static_cast<int32_t>(root << half);
   }
-  shift = -shift;
-  if (shift > 62) return 0;
-  const uint64_t r = (q + (uint64_t{1} << (shift - 1))) >> shift;
+  if (-half > 62) return 0;
+  const uint64_t r = (root + (uint64_t{1} << (-half - 1))) >> (-half);
   return r > static_cast<uint64_t>(INT32_MAX) ? INT32_MAX : static_cast<int32_t>(r);
 }
 
@@ -84,7 +86,8 @@ int32_t circumcircle_curvature(const Vec3P& a, const Vec3P& b, const Vec3P& c, i
   side(a, b, u);
   side(b, c, v);
   if (side_too_long(u, frac_bits) || side_too_long(v, frac_bits)) return -1;
-  return curvature_of(u, v, norm3(u[0], u[1], u[2]), norm3(v[0], v[1], v[2]), frac_bits);
+  return curvature_of(u, v, squared_norm(u[0], u[1], u[2]), squared_norm(v[0], v[1], v[2]),
+                      frac_bits);
 }
 
 void discrete_curvature(const Vec3P* points, int n, int32_t* curvature, int frac_bits) {
@@ -92,11 +95,11 @@ void discrete_curvature(const Vec3P* points, int n, int32_t* curvature, int frac
   // Each triplet's second side is the next one's first: its norm is reused.
   int64_t u[3], v[3];
   side(points[0], points[1], u);
-  Scaled nu = norm3(u[0], u[1], u[2]);
+  Scaled nu = squared_norm(u[0], u[1], u[2]);
   for (int i = 0; i < kMaxCurvaturePoints - 2; ++i) {
     if (i + 2 >= n) break;
     side(points[i + 1], points[i + 2], v);
-    const Scaled nv = norm3(v[0], v[1], v[2]);
+    const Scaled nv = squared_norm(v[0], v[1], v[2]);
     const bool bad = frac_bits < 16 || frac_bits > 24 || side_too_long(u, frac_bits) ||
                      side_too_long(v, frac_bits);
     curvature[i] = bad ? -1 : curvature_of(u, v, nu, nv, frac_bits);
