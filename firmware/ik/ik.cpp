@@ -198,6 +198,52 @@ int64_t dist2(const Vec3P& a, const Vec3P& b) {
   return d.v[0] * d.v[0] + d.v[1] * d.v[1] + d.v[2] * d.v[2];
 }
 
+// Cheap bounds of sqrt(v) (within 3 %) for the search's skips, where an exact
+// root per sample would cost more than it saves: the top 6 bits t of v,
+// normalised by an even shift, through tables of floor(sqrt(t 2^58)) and
+// ceil(sqrt((t + 1) 2^58)).
+constexpr uint64_t floor_root_const(uint64_t x) {  // bisection, compile time only
+  uint64_t lo = 0, hi = uint64_t{1} << 32;
+  for (int k = 0; k < 34; ++k) {
+    const uint64_t mid = lo + (hi - lo + 1) / 2;
+    if (mid <= (uint64_t{1} << 32) - 1 && mid * mid <= x) {
+      lo = mid;
+    } else {
+      hi = mid - 1;
+    }
+  }
+  return lo;
+}
+
+struct RootBoundTables {
+  uint64_t lo[64];
+  uint64_t hi[64];
+};
+
+constexpr RootBoundTables make_root_bound_tables() {
+  RootBoundTables t{};
+  for (int i = 16; i < 64; ++i) {
+    t.lo[i] = floor_root_const(static_cast<uint64_t>(i) << 58);
+    // (i + 1) 2^58 - 1 < (i + 1) 2^58: floor root + 1 bounds every v in the interval.
+    t.hi[i] = floor_root_const((static_cast<uint64_t>(i + 1) << 58) - 1) + 1;
+  }
+  return t;
+}
+
+constexpr RootBoundTables kRootBounds = make_root_bound_tables();
+
+int64_t sqrt_lower_bound(uint64_t v) {
+  if (v == 0) return 0;
+  const int s = clz64(v) & ~1;
+  return static_cast<int64_t>(kRootBounds.lo[(v << s) >> 58] >> (s / 2));
+}
+
+int64_t sqrt_upper_bound(uint64_t v) {
+  if (v == 0) return 0;
+  const int s = clz64(v) & ~1;
+  return static_cast<int64_t>(kRootBounds.hi[(v << s) >> 58] >> (s / 2)) + 1;
+}
+
 // The longest segment of a polyline, raw, rounded up (the nearest-sample search's step).
 int64_t longest_segment(const Vec3P* pts, int n) {
   int64_t worst = 0;
@@ -216,18 +262,18 @@ int64_t longest_segment(const Vec3P* pts, int n) {
 Nearest nearest_on_polyline(const Vec3P* pts, int n, const Vec3P& y, int64_t step, int* hint) {
   int best_i = *hint >= 0 && *hint < n ? *hint : 0;
   int64_t best = dist2(pts[best_i], y);
-  int64_t best_root = int64_t{isqrt64(static_cast<uint64_t>(best))} + 1;  // > |p - y|
+  int64_t best_root = sqrt_upper_bound(static_cast<uint64_t>(best));  // > |p - y|
   for (int i = 0; i < kIkMaxFiberPoints && i < n;) {
     const int64_t d = dist2(pts[i], y);
     if (d < best || (d == best && i < best_i)) {
       best = d;
       best_i = i;
-      best_root = int64_t{isqrt64(static_cast<uint64_t>(best))} + 1;
+      best_root = sqrt_upper_bound(static_cast<uint64_t>(best));
       ++i;
       continue;
     }
     // Skipped samples are farther than best_root > sqrt(best): never equal either.
-    const int64_t gap = int64_t{isqrt64(static_cast<uint64_t>(d))} - best_root;
+    const int64_t gap = sqrt_lower_bound(static_cast<uint64_t>(d)) - best_root;
     i += 1 + static_cast<int>(gap > 0 ? gap / step : 0);
   }
   *hint = best_i;
