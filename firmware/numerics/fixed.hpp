@@ -25,10 +25,14 @@ constexpr int32_t saturate32(int64_t v) {
 // below 2^63 - 2^61 (true for any product of two int32 values).
 constexpr int64_t shift_round(int64_t v, int s) {
   if (s == 0) return v;
+  // Branch free on the sign (it is unpredictable in the kernels): with m all
+  // ones for v < 0, (x ^ m) - m negates in unsigned arithmetic, so |v| and the
+  // signed result are exact for every v, INT64_MIN included.
   const uint64_t half = uint64_t{1} << (s - 1);
-  if (v >= 0) return static_cast<int64_t>((static_cast<uint64_t>(v) + half) >> s);
-  const uint64_t mag = static_cast<uint64_t>(-(v + 1)) + 1U;  // |v| without overflow
-  return -static_cast<int64_t>((mag + half) >> s);
+  const uint64_t m = v < 0 ? ~uint64_t{0} : 0;
+  const uint64_t mag = (static_cast<uint64_t>(v) ^ m) - m;
+  const uint64_t r = (mag + half) >> s;
+  return static_cast<int64_t>((r ^ m) - m);
 }
 
 constexpr int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
