@@ -1,5 +1,7 @@
 #include "shape/bishop.hpp"
 
+#include "shape/bishop_kernel.hpp"
+
 namespace fh {
 namespace {
 
@@ -22,6 +24,31 @@ void arc_coefficients(int64_t t2, int64_t* a, int64_t* b) {
   *b = sb;
 }
 
+// The firmware's policy for bishop_kernel.hpp: frames Q1.30, positions
+// accumulated in int64 at 2^-32 mm, points rounded to frac_bits.
+struct FixedBishop {
+  using Curv = int32_t;  // Q1.30 /mm
+  using R = int64_t;
+  using Point = Vec3P;
+  int frac_bits;
+  R one() const { return kOne; }
+  R r(Curv k) const { return k; }
+  R half_sum(R x, R y) const { return shift_round(x + y, 1); }
+  R mul(R x, R y) const { return mul30(x, y); }
+  void arc(R t2, R* a, R* b) const { arc_coefficients(t2, a, b); }
+  R dot(R a0, R b0, R a1, R b1, R a2, R b2) const {
+    return shift_round(a0 * b0 + a1 * b1 + a2 * b2, 30);
+  }
+  R step(R a0, R b0, R a1, R b1, R a2, R b2) const {  // Q60 -> 2^-32 mm
+    return shift_round(a0 * b0 + a1 * b1 + a2 * b2, 28);
+  }
+  Vec3P point(const R (&p)[3]) const {
+    const int s = 32 - frac_bits;
+    return {Pos{saturate32(shift_round(p[0], s))}, Pos{saturate32(shift_round(p[1], s))},
+            Pos{saturate32(shift_round(p[2], s))}};
+  }
+};
+
 }  // namespace
 
 BishopStatus integrate_bishop(const int32_t* k1, const int32_t* k2, int n, Vec3P* points,
@@ -36,46 +63,7 @@ BishopStatus integrate_bishop(const int32_t* k1, const int32_t* k2, int n, Vec3P
       return BishopStatus::kCurvatureTooLarge;
     }
   }
-  int64_t f[3][3] = {{kOne, 0, 0}, {0, kOne, 0}, {0, 0, kOne}};
-  int64_t p[3] = {0, 0, 0};  // 2^-32 mm
-  points[0] = Vec3P{};
-  for (int i = 0; i < kMaxShapeSamples - 1; ++i) {
-    if (i + 1 >= n) break;
-    // Mean curvature of the step (ds = 1 mm): w = (0, -k2, 1 k1), t^2 = k1^2 + k2^2.
-    const int64_t c1 = shift_round(int64_t{k1[i]} + k1[i + 1], 1);
-    const int64_t c2 = shift_round(int64_t{k2[i]} + k2[i + 1], 1);
-    const int64_t wy = -c2;
-    const int64_t wz = c1;
-    const int64_t t2 = mul30(c1, c1) + mul30(c2, c2);
-    int64_t a = 0;
-    int64_t b = 0;
-    arc_coefficients(t2, &a, &b);
-    const int64_t r[3][3] = {
-        {kOne - mul30(b, mul30(wy, wy) + mul30(wz, wz)), -mul30(a, wz), mul30(a, wy)},
-        {mul30(a, wz), kOne - mul30(b, mul30(wz, wz)), mul30(b, mul30(wy, wz))},
-        {-mul30(a, wy), mul30(b, mul30(wy, wz)), kOne - mul30(b, mul30(wy, wy))},
-    };
-    const int64_t chord[3] = {a, mul30(b, c1), mul30(b, c2)};  // mm, Q1.30
-    for (int row = 0; row < 3; ++row) {  // step with the frame at the step's start
-      int64_t s = 0;
-      for (int j = 0; j < 3; ++j) s += f[row][j] * chord[j];  // Q60
-      p[row] += shift_round(s, 28);                            // -> 2^-32 mm
-    }
-    int64_t g[3][3];
-    for (int row = 0; row < 3; ++row) {
-      for (int col = 0; col < 3; ++col) {
-        int64_t s = 0;
-        for (int j = 0; j < 3; ++j) s += f[row][j] * r[j][col];
-        g[row][col] = shift_round(s, 30);
-      }
-    }
-    for (int row = 0; row < 3; ++row) {
-      for (int col = 0; col < 3; ++col) f[row][col] = g[row][col];
-    }
-    const int s = 32 - frac_bits;
-    points[i + 1] = {Pos{saturate32(shift_round(p[0], s))}, Pos{saturate32(shift_round(p[1], s))},
-                     Pos{saturate32(shift_round(p[2], s))}};
-  }
+  integrate_bishop_t(FixedBishop{frac_bits}, k1, k2, n, points);
   return BishopStatus::kOk;
 }
 

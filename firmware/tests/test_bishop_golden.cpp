@@ -11,6 +11,7 @@
 
 #include "shape/bishop.hpp"
 #include "shape/reconstruct.hpp"
+#include "tests/float_policies.hpp"
 #include "tests/golden_io.hpp"
 #include "tests/no_heap.hpp"
 
@@ -27,6 +28,8 @@ TEST(BishopGolden, PointsAgreeWithTheFloatReference) {
   ASSERT_EQ(get<uint16_t>(p), 1);
   const int n_records = get<uint16_t>(p);
   double worst = 0.0, worst_tip = 0.0;
+  // The same integration source over floating-point policies (float_policies.hpp).
+  double double_vs_reference = 0.0, fine_vs_double = 0.0, float_vs_reference = 0.0;
   for (int r = 0; r < n_records; ++r) {
     (void)get<uint8_t>(p);
     const int n = get<uint16_t>(p);
@@ -39,6 +42,34 @@ TEST(BishopGolden, PointsAgreeWithTheFloatReference) {
     const unsigned long before = fh::test::g_allocations;
     ASSERT_EQ(fh::integrate_bishop(k1.data(), k2.data(), n, got.data()), fh::BishopStatus::kOk);
     ASSERT_EQ(fh::test::g_allocations, before);
+    std::vector<fh::Vec3P> fine(static_cast<size_t>(n));  // Q8.23, as the pipeline's
+    ASSERT_EQ(fh::integrate_bishop(k1.data(), k2.data(), n, fine.data(), 23), fh::BishopStatus::kOk);
+    std::vector<double> k1d(static_cast<size_t>(n)), k2d(static_cast<size_t>(n));
+    std::vector<float> k1f(static_cast<size_t>(n)), k2f(static_cast<size_t>(n));
+    for (size_t i = 0; i < k1.size(); ++i) {
+      k1d[i] = std::ldexp(k1[i], -30);
+      k2d[i] = std::ldexp(k2[i], -30);
+      k1f[i] = static_cast<float>(k1d[i]);
+      k2f[i] = static_cast<float>(k2d[i]);
+    }
+    static fh::test::FloatBishop<double>::Point pd[fh::kMaxShapeSamples];
+    static fh::test::FloatBishop<float>::Point pf[fh::kMaxShapeSamples];
+    ASSERT_LE(n, fh::kMaxShapeSamples);
+    fh::integrate_bishop_t(fh::test::FloatBishop<double>{}, k1d.data(), k2d.data(), n, pd);
+    fh::integrate_bishop_t(fh::test::FloatBishop<float>{}, k1f.data(), k2f.data(), n, pf);
+    for (size_t i = 0; i < static_cast<size_t>(n); ++i) {
+      const double* w = &want[3 * i];
+      const double d[3] = {pd[i].x, pd[i].y, pd[i].z};
+      const double f[3] = {static_cast<double>(pf[i].x), static_cast<double>(pf[i].y),
+                           static_cast<double>(pf[i].z)};
+      const double q[3] = {std::ldexp(fine[i].x.raw, -23), std::ldexp(fine[i].y.raw, -23),
+                           std::ldexp(fine[i].z.raw, -23)};
+      double_vs_reference = std::fmax(double_vs_reference,
+                                      std::hypot(d[0] - w[0], d[1] - w[1], d[2] - w[2]));
+      fine_vs_double = std::fmax(fine_vs_double, std::hypot(q[0] - d[0], q[1] - d[1], q[2] - d[2]));
+      float_vs_reference = std::fmax(float_vs_reference,
+                                     std::hypot(f[0] - w[0], f[1] - w[1], f[2] - w[2]));
+    }
     for (int i = 0; i < n; ++i) {
       const fh::Vec3P& q = got[static_cast<size_t>(i)];
       const double mine[3] = {q.x.raw / 65536.0, q.y.raw / 65536.0, q.z.raw / 65536.0};
@@ -56,6 +87,15 @@ TEST(BishopGolden, PointsAgreeWithTheFloatReference) {
   RecordProperty("point_max_diff_mm", std::to_string(worst * 1e6) + "e-6");
   RecordProperty("tip_max_diff_mm", std::to_string(worst_tip * 1e6) + "e-6");
   EXPECT_LE(worst, 1e-3);
+  RecordProperty("double_policy_vs_reference_mm", std::to_string(double_vs_reference));
+  RecordProperty("fixed_q23_vs_double_policy_mm", std::to_string(fine_vs_double));
+  RecordProperty("float_policy_vs_reference_mm", std::to_string(float_vs_reference));
+  std::printf("Bishop policies over %d fibers: double vs reference %.1e mm, fixed (Q8.23) vs "
+              "double %.1e mm, float vs reference %.1e mm\n",
+              n_records, double_vs_reference, fine_vs_double, float_vs_reference);
+  EXPECT_LE(double_vs_reference, 1e-9);  // the algorithm is the reference's
+  EXPECT_LE(fine_vs_double, 1e-4);       // what fixed point costs
+  EXPECT_LE(float_vs_reference, 1e-2);
 }
 
 TEST(Bishop, StraightAndCircleAndBadInput) {

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "handmodel/forward.hpp"
-#include "tests/float_kinematics.hpp"
+#include "tests/float_policies.hpp"
 #include "tests/no_heap.hpp"
 #include "tests/golden_io.hpp"
 

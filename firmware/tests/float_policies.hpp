@@ -1,11 +1,15 @@
-// A floating-point numeric policy for handmodel/kinematics.hpp (tests only:
-// the firmware libraries are built without floating point), and the
-// conversion of the fixed-point hand to it.
+// Floating-point numeric policies for the kernels written over one
+// (handmodel/kinematics.hpp, shape/bishop_kernel.hpp), for the tests only:
+// the firmware libraries are built without floating point. Run beside the
+// fixed-point policy on the same source they separate the algorithm's error
+// (floating point against the reference) from fixed point's (fixed against
+// floating point).
 #pragma once
 
 #include <cmath>
 
 #include "handmodel/forward.hpp"
+#include "shape/bishop_kernel.hpp"
 
 namespace fh::test {
 
@@ -55,5 +59,31 @@ HandShapeT<FloatKinematics<T>> to_float(const HandShapeQ& q) {
   }
   return s;
 }
+
+template <typename T>
+struct FloatBishop {
+  struct Point {
+    T x, y, z;
+  };
+  using Curv = T;  // 1/mm
+  using R = T;
+  T one() const { return T(1); }
+  T r(T k) const { return k; }
+  T half_sum(T x, T y) const { return (x + y) / T(2); }
+  T mul(T x, T y) const { return x * y; }
+  void arc(T t2, T* a, T* b) const {  // sin t / t and (1 - cos t) / t^2
+    const T t = std::sqrt(t2);
+    if (t < T(1e-3)) {  // series: the closed forms cancel
+      *a = T(1) - t2 / T(6) + t2 * t2 / T(120);
+      *b = T(0.5) - t2 / T(24) + t2 * t2 / T(720);
+    } else {
+      *a = std::sin(t) / t;
+      *b = (T(1) - std::cos(t)) / t2;
+    }
+  }
+  T dot(T a0, T b0, T a1, T b1, T a2, T b2) const { return a0 * b0 + a1 * b1 + a2 * b2; }
+  T step(T a0, T b0, T a1, T b1, T a2, T b2) const { return dot(a0, b0, a1, b1, a2, b2); }
+  Point point(const T (&p)[3]) const { return {p[0], p[1], p[2]}; }
+};
 
 }  // namespace fh::test
