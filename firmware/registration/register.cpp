@@ -1,6 +1,7 @@
 #include "registration/register.hpp"
 
 #include "registration/curvature.hpp"
+#include "registration/register_kernel.hpp"
 
 namespace fh {
 namespace {
@@ -37,12 +38,12 @@ Pos transformed(const RigidTransform& x, const Vec3P& p, int axis) {
   return Pos{saturate32(shift_round(v, 30) + x.t[axis].raw)};
 }
 
-int64_t residual_ssr(const RigidTransform& x, const Vec3P* seg, const TunnelTableView& t) {
+int64_t residual_ssr(const RigidTransform& x, const Vec3P* seg, const Vec3P* tmpl, int nt) {
   int64_t ssr = 0;
   for (int i = 0; i < kMaxTemplatePoints; ++i) {
-    if (i >= t.n_points) break;
+    if (i >= nt) break;
     for (int a = 0; a < 3; ++a) {
-      const int64_t e = int64_t{transformed(x, seg[i], a).raw} - t.point(i, a).raw;
+      const int64_t e = int64_t{transformed(x, seg[i], a).raw} - component(tmpl[i], a);
       ssr += e * e;
     }
   }
@@ -71,120 +72,78 @@ void apply_transform(const RigidTransform& x, const Vec3P* in, int n, Vec3P* out
   }
 }
 
+namespace {
+
+// The firmware's policy for register_kernel.hpp.
+struct FixedRegister {
+  using Point = Vec3P;
+  using Workspace = RegisterWorkspace;
+  using Cost = uint64_t;
+  using Transform = RigidTransform;
+  using Ssr = int64_t;
+  int frac_bits;  // of the input points
+
+  static Cost infinity() { return kU64Max; }
+
+  // Q8.23 for the curvature, and the Q15.16 copy for the rigid fits rounded
+  // from it (knots stay exact).
+  bool upsample(const Vec3P* points, int n, int m, int first, int last, Workspace* ws) const {
+    if (fh::upsample(points, n, m, ws->up_fine, kCurvatureFracBits - frac_bits, first, last,
+                     frac_bits) != UpsampleStatus::kOk) {
+      return false;
+    }
+    for (int i = 0; i < kMaxFiberUpsampled; ++i) {
+      if (i > last) break;
+      if (i < first) continue;
+      const Vec3P& f = ws->up_fine[i];
+      ws->up[i] = {Pos{static_cast<int32_t>(shift_round(f.x.raw, kCurvatureFracBits - 16))},
+                   Pos{static_cast<int32_t>(shift_round(f.y.raw, kCurvatureFracBits - 16))},
+                   Pos{static_cast<int32_t>(shift_round(f.z.raw, kCurvatureFracBits - 16))}};
+    }
+    return true;
+  }
+
+  bool curvature(Workspace* ws, int first, int count) const {
+    discrete_curvature(ws->up_fine + first, count, ws->kappa + first, kCurvatureFracBits);
+    for (int i = 0; i < kMaxFiberUpsampled - 2; ++i) {
+      if (i >= count - 2) break;
+      if (ws->kappa[first + i] < 0) return false;  // a side over 16 mm
+    }
+    return true;
+  }
+
+  static void load_template(const TunnelTableView& table, Workspace* ws) {
+    for (int i = 0; i < kMaxTemplatePoints - 2; ++i) {
+      if (i >= table.n_points - 2) break;
+      ws->template_kappa[i] = table.curvature_raw(i);
+    }
+    for (int i = 0; i < kKabschMaxPoints; ++i) {  // the template, as Kabsch's target
+      if (i >= table.n_points) break;
+      ws->segment_hub[i] = {table.point(i, 0), table.point(i, 1), table.point(i, 2)};
+    }
+  }
+
+  static Cost misfit(const Workspace& ws, int j, int nk) {
+    return fh::misfit(ws.kappa + j, ws.template_kappa, nk);
+  }
+
+  bool fit(Workspace* ws, int j, int nt, RigidTransform* x, int64_t* ssr) const {
+    if (kabsch(ws->up + j, ws->segment_hub, nt, x) != KabschStatus::kOk) return false;
+    *ssr = residual_ssr(*x, ws->up + j, ws->segment_hub, nt);
+    return true;
+  }
+};
+
+}  // namespace
+
 Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& table,
                             int window_lo, int window_hi, RegisterWorkspace* ws, int frac_bits) {
-  Registration out;
-  const int m = table.multiplier;
-  const int nt = table.n_points;
-  int lo = table.search_lo;
-  int hi = table.search_hi;
-  if (window_lo >= 0 && window_hi >= 0) {
-    lo = window_lo > lo ? window_lo : lo;
-    hi = window_hi < hi ? window_hi : hi;
-  }
-  out.lo = lo;
-  out.hi = hi;
   if (frac_bits < 16 || frac_bits > kCurvatureFracBits) {
+    Registration out;
     out.status = RegisterStatus::kBadFiber;
     return out;
   }
-  if (n < 4) {
-    out.status = RegisterStatus::kTooFewPoints;
-    return out;
-  }
-  if (n > kMaxFiberPoints) {
-    out.status = RegisterStatus::kTooManyPoints;
-    return out;
-  }
-  if (lo > hi) {
-    out.status = RegisterStatus::kEmptyRange;
-    return out;
-  }
-  const int n_up = (n - 1) * m + 1;
-  if (hi + nt > n_up) {
-    out.status = RegisterStatus::kFiberTooShort;
-    return out;
-  }
-  // Upsampled points the placements in [ext_lo, ext_hi] use: ext_lo .. ext_hi + nt - 1.
-  const int ext_lo = lo > 0 ? lo - 1 : 0;
-  const int ext_hi = hi + 1 < n_up - nt ? hi + 1 : n_up - nt;
-  const int used_end = ext_hi + nt;  // exclusive, <= n_up
-  if (upsample(points, n, m, ws->up_fine, kCurvatureFracBits - frac_bits, ext_lo, used_end - 1,
-               frac_bits) != UpsampleStatus::kOk) {
-    out.status = RegisterStatus::kBadFiber;
-    return out;
-  }
-  // The Q15.16 copy for the rigid fits, rounded from the fine one (knots stay exact).
-  for (int i = 0; i < kMaxFiberUpsampled; ++i) {
-    if (i >= used_end) break;
-    if (i < ext_lo) continue;
-    const Vec3P& f = ws->up_fine[i];
-    ws->up[i] = {Pos{static_cast<int32_t>(shift_round(f.x.raw, kCurvatureFracBits - 16))},
-                 Pos{static_cast<int32_t>(shift_round(f.y.raw, kCurvatureFracBits - 16))},
-                 Pos{static_cast<int32_t>(shift_round(f.z.raw, kCurvatureFracBits - 16))}};
-  }
-  // Misfit over [ext_lo, ext_hi] (the range plus one sample each side where the fiber
-  // has it), reading only curvatures ext_lo .. ext_hi + nt - 3.
-  const int k_end = ext_hi + nt - 2;  // exclusive; <= n_up - 2
-  discrete_curvature(ws->up_fine + ext_lo, k_end - ext_lo + 2, ws->kappa + ext_lo,
-                     kCurvatureFracBits);
-  for (int i = 0; i < kMaxFiberUpsampled - 2; ++i) {
-    if (i + ext_lo >= k_end) break;
-    if (ws->kappa[ext_lo + i] < 0) {
-      out.status = RegisterStatus::kBadFiber;
-      return out;
-    }
-  }
-  for (int i = 0; i < kMaxTemplatePoints - 2; ++i) {
-    if (i >= nt - 2) break;
-    ws->template_kappa[i] = table.curvature_raw(i);
-  }
-  for (int j = ext_lo; j <= ext_hi && j < kMaxFiberUpsampled; ++j) {
-    ws->cost[j] = misfit(ws->kappa + j, ws->template_kappa, nt - 2);
-  }
-  // Relative minima inside [lo, hi] (<= both neighbours, < one); beyond the
-  // fiber's ends the neighbour is +inf.
-  int cand[kMaxCandidates];
-  int n_cand = 0;
-  int argmin = lo;
-  for (int j = lo; j <= hi && j < kMaxFiberUpsampled; ++j) {
-    const uint64_t c = ws->cost[j];
-    if (c < ws->cost[argmin]) argmin = j;
-    const uint64_t left = j > ext_lo ? ws->cost[j - 1] : kU64Max;
-    const uint64_t right = j < ext_hi ? ws->cost[j + 1] : kU64Max;
-    if (!(c <= left && c <= right && (c < left || c < right))) continue;
-    if (n_cand < kMaxCandidates) {
-      cand[n_cand++] = j;
-    } else {  // keep the lowest misfits
-      int worst = 0;
-      for (int k = 1; k < kMaxCandidates; ++k) {
-        if (ws->cost[cand[k]] > ws->cost[cand[worst]]) worst = k;
-      }
-      if (c < ws->cost[cand[worst]]) cand[worst] = j;
-    }
-  }
-  if (n_cand == 0) cand[n_cand++] = argmin;
-  for (int i = 0; i < kKabschMaxPoints; ++i) {  // the template, as Kabsch's target
-    if (i >= nt) break;
-    ws->segment_hub[i] = {table.point(i, 0), table.point(i, 1), table.point(i, 2)};
-  }
-  bool have = false;
-  for (int k = 0; k < kMaxCandidates; ++k) {
-    if (k >= n_cand) break;
-    const int j = cand[k];
-    RigidTransform x{};
-    if (kabsch(ws->up + j, ws->segment_hub, nt, &x) != KabschStatus::kOk) continue;
-    const int64_t ssr = residual_ssr(x, ws->up + j, table);
-    if (!have || ssr < out.ssr_raw2 || (ssr == out.ssr_raw2 && j < out.start_index)) {
-      have = true;
-      out.ssr_raw2 = ssr;
-      out.start_index = j;
-      out.transform = x;
-    }
-  }
-  out.n_candidates = n_cand;
-  out.status = have ? RegisterStatus::kOk : RegisterStatus::kKabschFailed;
-  return out;
+  return register_fiber_t(FixedRegister{frac_bits}, points, n, table, window_lo, window_hi, ws);
 }
 
 }  // namespace fh

@@ -34,14 +34,19 @@ enum class RegisterStatus : uint8_t {
 
 const char* to_string(RegisterStatus s);
 
-struct Registration {
+// The result of register_kernel.hpp's register_fiber_t for a policy's types.
+template <class Transform, class Ssr>
+struct RegistrationOf {
   RegisterStatus status = RegisterStatus::kEmptyRange;
-  int start_index = -1;  // upsampled
-  RigidTransform transform = {};  // p_hub = R p_local + t
-  int64_t ssr_raw2 = 0;  // Kabsch residual, raw^2 (mm^2 * 2^32)
-  int lo = 0, hi = -1;   // searched range
+  int start_index = -1;       // upsampled
+  Transform transform = {};   // p_hub = R p_local + t
+  Ssr ssr = {};               // rigid-fit residual of the winner
+  int lo = 0, hi = -1;        // searched range
   int n_candidates = 0;
 };
+
+// The firmware's: ssr in raw^2 of the Q15.16 fit (mm^2 2^32).
+using Registration = RegistrationOf<RigidTransform, int64_t>;
 
 // Scratch space (about 40 KB at x3), kept by the caller: no heap, no big stack.
 // Fraction bits of the upsampled fiber the curvature is taken from. Q8.23

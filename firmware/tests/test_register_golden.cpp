@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "registration/register.hpp"
+#include "tests/float_policies.hpp"
 #include "tests/golden_io.hpp"
 
 namespace {
@@ -36,6 +37,13 @@ TEST(RegisterGolden, AgreesWithTheFloatReference) {
   auto ws = std::make_unique<fh::RegisterWorkspace>();
   int agree = 0, both_ok = 0, status_mismatch = 0;
   double worst_mm = 0.0;
+  // The same algorithm source over a double policy (float_policies.hpp): its
+  // agreement with the reference is the algorithm's; the misfit curves of the
+  // fixed and double runs show what fixed point costs where placements tie.
+  using D = fh::test::FloatRegister<double>;
+  static D::Workspace dws;
+  int double_agree = 0, fixed_double_agree = 0;
+  double misfit_rel_worst = 0.0;
   for (int k = 0; k < n_records; ++k) {
     const int digit = get<uint8_t>(p);
     const bool ref_ok = get<uint8_t>(p) != 0;
@@ -53,6 +61,21 @@ TEST(RegisterGolden, AgreesWithTheFloatReference) {
     }
     const fh::Registration got = fh::register_fiber(pts.data(), n, tables[digit], -1, -1, ws.get());
     const bool ok = got.status == fh::RegisterStatus::kOk;
+    std::vector<D::Point> dpts(static_cast<size_t>(n));
+    for (size_t i = 0; i < dpts.size(); ++i) {
+      dpts[i] = {std::ldexp(pts[i].x.raw, -16), std::ldexp(pts[i].y.raw, -16),
+                 std::ldexp(pts[i].z.raw, -16)};
+    }
+    const auto dr = fh::register_fiber_t(D{}, dpts.data(), n, tables[digit], -1, -1, &dws);
+    double_agree += (dr.status == fh::RegisterStatus::kOk) == ref_ok &&
+                            (!ref_ok || dr.start_index == ref_start) ? 1 : 0;
+    fixed_double_agree += dr.start_index == got.start_index ? 1 : 0;
+    if (ok && dr.status == fh::RegisterStatus::kOk) {
+      for (int j = got.lo; j <= got.hi; ++j) {  // fixed misfit: differences at 2^-26 /mm
+        const double fixed = std::ldexp(static_cast<double>(ws->cost[j]), -52);
+        misfit_rel_worst = std::fmax(misfit_rel_worst, std::fabs(fixed - dws.cost[j]) / dws.cost[j]);
+      }
+    }
     if (ok != ref_ok) {
       ++status_mismatch;
       continue;
@@ -83,6 +106,15 @@ TEST(RegisterGolden, AgreesWithTheFloatReference) {
   EXPECT_EQ(status_mismatch, 0);
   EXPECT_GE(agreement, 0.99);
   EXPECT_LE(worst_mm, 0.01);
+  RecordProperty("double_policy_agreement", double_agree);
+  RecordProperty("fixed_double_agreement", fixed_double_agree);
+  RecordProperty("misfit_relative_error_max", std::to_string(misfit_rel_worst));
+  std::printf("Registration policies over %d fibers: double agrees with the reference on %d, "
+              "fixed with double on %d; misfit relative error of fixed point up to %.1e\n",
+              n_records, double_agree, fixed_double_agree, misfit_rel_worst);
+  EXPECT_EQ(double_agree, n_records);  // the algorithm is the reference's
+  EXPECT_GE(fixed_double_agree, n_records - 3);
+  EXPECT_LE(misfit_rel_worst, 1e-4);
 }
 
 }  // namespace
