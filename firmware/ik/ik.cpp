@@ -1,5 +1,7 @@
 #include "ik/ik.hpp"
 
+#include "ik/ik_kernel.hpp"
+
 #include <limits>
 
 #include "generated/fiber_constants.hpp"
@@ -41,9 +43,8 @@ constexpr int64_t kStepTolAngleRaw = 1024;
 constexpr int64_t kStepTolMmRaw = 16;
 constexpr int64_t kGradientTolRaw = 1759;  // 1e-10 x 2^44
 constexpr int64_t kDiagonalFloorRaw = 18;  // the reference's 1e-12 I, x 2^44
-constexpr int kMuStartExp = -4;
-constexpr int kMuMinExp = -10;
-constexpr int kMuMaxExp = 12;
+using ik_detail::kMuMaxExp;
+using ik_detail::kMuMinExp;
 
 int64_t clamp(int64_t v, int64_t lim) { return v > lim ? lim : (v < -lim ? -lim : v); }
 
@@ -308,98 +309,58 @@ Nearest nearest_on_polyline(const Vec3P* pts, int n, const Vec3P& y, int64_t ste
   return out;
 }
 
-constexpr int kLocatorDistal = 0, kLocatorIntermediate = 5, kLocatorProximal = 10;
-
-struct Problem {
-  const IkModel& model;
-  const IkFibers& fibers;
-  const int32_t* previous;
-  const int8_t* slot;
-  int n_free;
-  int64_t step[5];  // longest_segment of each fiber
-  int* hint;         // kLocators: last nearest sample per locator (a search start only)
-};
-
-Problem make_problem(const IkModel& model, const IkFibers& fibers, const int32_t* previous,
-                     const FreeSet& fs, int* hint) {
-  Problem pb{model, fibers, previous, fs.slot, fs.n, {1, 1, 1, 1, 1}, hint};
-  for (int l = 0; l < kLocators; ++l) hint[l] = -1;
-  for (int d = 0; d < 5; ++d) {
-    if (fibers.points[d] != nullptr) pb.step[d] = longest_segment(fibers.points[d], fibers.n);
+// Distal axis rows: u - unit(x_N - x_{N-5}), du = w x u.
+void axis_rows(const HandPoseQ& pose, int d, const Vec3P* f, int n, Accumulator* acc) {
+  Unit dir[3] = {};
+  normalize(diff(f[n - 1], f[n - 1 - kDistalDirectionSamples]), dir);
+  int params[kParameters];
+  const int np = moving_params(d, 2, params);
+  const Unit(&rot)[3][3] = pose.segment_rotation[d][2];
+  const Unit u[3] = {rot[0][0], rot[1][0], rot[2][0]};
+  for (int a = 0; a < 3; ++a) {
+    Row row;
+    row.r = scaled(int64_t{u[a].raw} - dir[a].raw, 30, kOne);
+    for (int k = 0; k < kParameters && k < np; ++k) {
+      const int p = params[k];
+      if (!is_angle(p)) continue;
+      const Unit(&w)[3] = pose.joint_axis[p];
+      const int b = (a + 1) % 3, c = (a + 2) % 3;
+      const int64_t wxu = int64_t{w[b].raw} * u[c].raw - int64_t{w[c].raw} * u[b].raw;
+      row.add(p, scaled(wxu, 60, kOne));
+    }
+    acc->add(row);
   }
-  return pb;
 }
 
-// FK at theta, then every residual row into eq.
-void evaluate(const Problem& pb, const int32_t (&theta)[kParameters], HandPoseQ* pose,
-              IkWorkspace::Normal* eq) {
-  forward(pb.model.shape, theta, pose);
-  Accumulator acc(eq, pb.slot, pb.n_free);
-  const int n = pb.fibers.n;
-  for (int d = 0; d < 5; ++d) {
-    const Vec3P* f = pb.fibers.points[d];
-    if (f == nullptr) continue;
-    // Distal position: locator - x_N.
-    const Vec3P& loc = pose->locators[kLocatorDistal + d];
-    point_rows(*pose, d, 2, loc, diff(loc, f[n - 1]), kDistalPosition, nullptr, &acc);
-    // Distal axis: u - unit(x_N - x_{N-5}); du = w x u.
-    Unit dir[3] = {};
-    normalize(diff(f[n - 1], f[n - 1 - kDistalDirectionSamples]), dir);
-    int params[kParameters];
-    const int np = moving_params(d, 2, params);
-    const Unit(&rot)[3][3] = pose->segment_rotation[d][2];
-    const Unit u[3] = {rot[0][0], rot[1][0], rot[2][0]};
-    for (int a = 0; a < 3; ++a) {
-      Row row;
-      row.r = scaled(int64_t{u[a].raw} - dir[a].raw, 30, kOne);
-      for (int k = 0; k < kParameters && k < np; ++k) {
-        const int p = params[k];
-        if (!is_angle(p)) continue;
-        const Unit(&w)[3] = pose->joint_axis[p];
-        const int b = (a + 1) % 3, c = (a + 2) % 3;
-        const int64_t wxu = int64_t{w[b].raw} * u[c].raw - int64_t{w[c].raw} * u[b].raw;
-        row.add(p, scaled(wxu, 60, kOne));
-      }
-      acc.add(row);
-    }
-    // Point-to-spline: intermediate (all digits) and proximal (fingers).
-    for (int role = 0; role < (d == 0 ? 1 : 2); ++role) {
-      const int l = role == 0 ? kLocatorIntermediate + d : kLocatorProximal + d - 1;
-      const int segment = role == 0 ? 1 : 0;
-      const Vec3P& y = pose->locators[l];
-      const Nearest s = nearest_on_polyline(f, n, y, pb.step[d], &pb.hint[l]);
-      point_rows(*pose, d, segment, y, diff(y, s.point), kSpline,
-                 s.on_segment ? s.tangent : nullptr, &acc);
-    }
-  }
-  // Dorsum orientation: R_palm - R_target, dR = [w]x R.
-  const Unit(&palm)[3][3] = pose->palm;
+// Dorsum orientation (R_palm - R_target, dR = [w]x R), position, and the plane
+// term (n = hub +z: the z row again).
+void dorsum_rows(const HandPoseQ& pose, const IkModel& model, Accumulator* acc) {
+  const Unit(&palm)[3][3] = pose.palm;
   for (int i = 0; i < 3; ++i) {
     for (int c = 0; c < 3; ++c) {
       Row row;
-      row.r = scaled(int64_t{palm[i][c].raw} - pb.model.dorsum_r[i][c].raw, 30, kDorsumRotation);
+      row.r = scaled(int64_t{palm[i][c].raw} - model.dorsum_r[i][c].raw, 30, kDorsumRotation);
       for (int p = 0; p < 3; ++p) {
-        const Unit(&w)[3] = pose->joint_axis[p];
+        const Unit(&w)[3] = pose.joint_axis[p];
         const int b = (i + 1) % 3, e = (i + 2) % 3;
         const int64_t wxr = int64_t{w[b].raw} * palm[e][c].raw - int64_t{w[e].raw} * palm[b][c].raw;
         row.add(p, scaled(wxr, 60, kDorsumRotation));
       }
-      acc.add(row);
+      acc->add(row);
     }
   }
-  // Dorsum position, then the plane term (n = hub +z: the z row again).
-  Vec3P dorsum = pose->landmarks[0];
-  const Vec3P& local = pb.model.shape.dorsum;
+  Vec3P dorsum = pose.landmarks[0];
+  const Vec3P& local = model.shape.dorsum;
   for (int i = 0; i < 3; ++i) {
     const int64_t rv = int64_t{palm[i][0].raw} * local.x.raw + int64_t{palm[i][1].raw} * local.y.raw +
                        int64_t{palm[i][2].raw} * local.z.raw;
     set_component(&dorsum, i, saturate32(component(dorsum, i) + shift_round(rv, 30)));
   }
-  const V3 dp = diff(dorsum, pb.model.dorsum_p);
+  const V3 dp = diff(dorsum, model.dorsum_p);
   int params[kParameters];
   const int np = moving_params(0, -1, params);
   V3 cols[6];
-  for (int k = 0; k < kParameters && k < np; ++k) cols[k] = point_column(*pose, params[k], dorsum);
+  for (int k = 0; k < kParameters && k < np; ++k) cols[k] = point_column(pose, params[k], dorsum);
   for (int a = 0; a < 4; ++a) {
     const int axis = a < 3 ? a : 2;
     Row row;
@@ -407,28 +368,29 @@ void evaluate(const Problem& pb, const int32_t (&theta)[kParameters], HandPoseQ*
     for (int k = 0; k < kParameters && k < np; ++k) {
       row.add(params[k], scaled(cols[k].v[axis], 46, kDorsumPosition));
     }
-    acc.add(row);
+    acc->add(row);
   }
-  // Previous frame and joint limits, per free parameter.
-  for (int p = 0; p < kParameters; ++p) {
-    if (pb.slot[p] < 0) continue;
-    const int bits = is_angle(p) ? kAngleBits : kPosBits;
-    if (pb.previous != nullptr) {
-      const Scale c = is_angle(p) ? kPreviousAngle : kPreviousMm;
-      Row row;
-      row.r = scaled(int64_t{theta[p]} - pb.previous[p], bits, c);
-      row.add(p, scaled(int64_t{1} << bits, bits, c));
-      acc.add(row);
-    }
-    const int64_t over = theta[p] > gen::kUpperLimit[p]   ? int64_t{theta[p]} - gen::kUpperLimit[p]
-                         : theta[p] < gen::kLowerLimit[p] ? int64_t{theta[p]} - gen::kLowerLimit[p]
-                                                          : 0;
-    if (over != 0) {
-      Row row;
-      row.r = scaled(over, bits, kLimit);
-      row.add(p, scaled(int64_t{1} << bits, bits, kLimit));
-      acc.add(row);
-    }
+}
+
+// Previous frame and joint limit rows of free parameter p.
+void param_rows(const int32_t (&theta)[kParameters], const int32_t* previous, int p,
+                Accumulator* acc) {
+  const int bits = is_angle(p) ? kAngleBits : kPosBits;
+  if (previous != nullptr) {
+    const Scale c = is_angle(p) ? kPreviousAngle : kPreviousMm;
+    Row row;
+    row.r = scaled(int64_t{theta[p]} - previous[p], bits, c);
+    row.add(p, scaled(int64_t{1} << bits, bits, c));
+    acc->add(row);
+  }
+  const int64_t over = theta[p] > gen::kUpperLimit[p]   ? int64_t{theta[p]} - gen::kUpperLimit[p]
+                       : theta[p] < gen::kLowerLimit[p] ? int64_t{theta[p]} - gen::kLowerLimit[p]
+                                                        : 0;
+  if (over != 0) {
+    Row row;
+    row.r = scaled(over, bits, kLimit);
+    row.add(p, scaled(int64_t{1} << bits, bits, kLimit));
+    acc->add(row);
   }
 }
 
@@ -571,6 +533,10 @@ bool fixed_damped_step(const IkWorkspace::Normal& eq, int n, int mu_exp, const b
 
 namespace {
 
+using ik_detail::kLocatorDistal;
+using ik_detail::kLocatorIntermediate;
+using ik_detail::kLocatorProximal;
+
 Pos digit_rms(const HandPoseQ& pose, const Vec3P* f, int n, int d, int64_t step) {
   int64_t sum = dist2(pose.locators[kLocatorDistal + d], f[n - 1]);
   int count = 1;
@@ -586,18 +552,68 @@ Pos digit_rms(const HandPoseQ& pose, const Vec3P* f, int n, int d, int64_t step)
 
 }  // namespace
 
-void select_free(const IkFibers& fibers, FreeSet* out) {
-  out->n = 0;
-  for (int p = 0; p < kParameters; ++p) {
-    const bool digit_param = p >= kDigitParameterStart && p < kWristFlex;
-    const bool on = p < 6 || (digit_param && fibers.points[(p - kDigitParameterStart) / 4] != nullptr);
-    out->slot[p] = on ? static_cast<int8_t>(out->n) : int8_t{-1};
-    if (on) {
-      out->angle[out->n] = is_angle(p);
-      out->param[out->n] = p;
-      ++out->n;
-    }
+namespace {
+
+// The firmware's policy for ik_kernel.hpp.
+struct FixedIk {
+  using Model = IkModel;
+  using Fibers = IkFibers;
+  using Result = IkResult;
+  using Workspace = IkWorkspace;
+  using Pose = HandPoseQ;
+  using Vec = Vec3P;
+  using Param = int32_t;
+  using Step = int32_t;
+  using SegStep = int64_t;
+  using Normal = IkWorkspace::Normal;
+  using StepFn = DampedStepFn;
+  static constexpr Scale kDistalPosition = fh::kDistalPosition;
+  static constexpr Scale kSpline = fh::kSpline;
+
+  static void forward(const HandShapeQ& shape, const int32_t (&theta)[kParameters],
+                      HandPoseQ* pose) {
+    fh::forward(shape, theta, pose);
   }
+  static Accumulator accumulator(Normal* eq, const int8_t* slot, int n_free) {
+    return Accumulator(eq, slot, n_free);
+  }
+  static V3 lever(const Vec3P& a, const Vec3P& b) { return diff(a, b); }
+  static void point_rows(const HandPoseQ& pose, int digit, int segment, const Vec3P& point,
+                         const V3& residual, Scale c, const Unit* tangent, Accumulator* acc) {
+    fh::point_rows(pose, digit, segment, point, residual, c, tangent, acc);
+  }
+  static void axis_rows(const HandPoseQ& pose, int d, const Vec3P* f, int n, Accumulator* acc) {
+    fh::axis_rows(pose, d, f, n, acc);
+  }
+  static Nearest nearest(const Vec3P* f, int n, const Vec3P& y, int64_t step, int* hint) {
+    return nearest_on_polyline(f, n, y, step, hint);
+  }
+  static void dorsum_rows(const HandPoseQ& pose, const IkModel& model, Accumulator* acc) {
+    fh::dorsum_rows(pose, model, acc);
+  }
+  static void param_rows(const int32_t (&theta)[kParameters], const int32_t* previous, int p,
+                         Accumulator* acc) {
+    fh::param_rows(theta, previous, p, acc);
+  }
+  static int64_t longest_segment(const Vec3P* f, int n) { return fh::longest_segment(f, n); }
+  static int32_t add(int32_t theta, int32_t step) { return saturate32(int64_t{theta} + step); }
+  static bool small(int32_t step, bool angle) {
+    return abs64(step) < (angle ? kStepTolAngleRaw : kStepTolMmRaw);
+  }
+  static bool accept(int64_t cost_new, int64_t cost_old) {
+    return cost_new <= cost_old + kCostNoiseRaw;
+  }
+  static bool gradient_small(int64_t g) { return abs64(g) < kGradientTolRaw; }
+  static Pos zero_len() { return Pos{}; }
+  static Pos rms(const HandPoseQ& pose, const Vec3P* f, int n, int d, int64_t step) {
+    return digit_rms(pose, f, n, d, step);
+  }
+};
+
+}  // namespace
+
+void select_free(const IkFibers& fibers, FreeSet* out) {
+  ik_detail::select_free<FixedIk>(fibers, out);
 }
 
 int64_t ik_objective(const IkModel& model, const IkFibers& fibers,
@@ -605,8 +621,9 @@ int64_t ik_objective(const IkModel& model, const IkFibers& fibers,
                      IkWorkspace* ws) {
   FreeSet fs;
   select_free(fibers, &fs);
-  const Problem pb = make_problem(model, fibers, previous, fs, ws->hint);
-  evaluate(pb, theta, &ws->pose, &ws->eq[0]);
+  const FixedIk pol;
+  const auto pb = ik_detail::make_problem(pol, model, fibers, previous, fs, ws->hint);
+  ik_detail::evaluate(pol, pb, theta, &ws->pose, &ws->eq[0]);
   return ws->eq[0].cost;
 }
 
@@ -645,71 +662,7 @@ void make_ik_model(const HandShapeQ& shape, const HubPlacementQ& placement, IkMo
 
 void solve_ik(const IkModel& model, const IkFibers& fibers, const int32_t (&initial)[kParameters],
               const int32_t* previous, IkWorkspace* ws, IkResult* out, DampedStepFn solve) {
-  for (int p = 0; p < kParameters; ++p) out->theta[p] = initial[p];
-  for (Pos& r : out->digit_rms) r = Pos{};
-  out->cost = 0;
-  out->iterations = 0;
-  out->converged = false;
-  out->solved = false;
-  const int n = fibers.n;
-  bool any = false;
-  for (const Vec3P* f : fibers.points) any = any || f != nullptr;
-  if (!any || n <= kDistalDirectionSamples || n > kIkMaxFiberPoints) return;
-
-  FreeSet fs;
-  select_free(fibers, &fs);
-  const int n_free = fs.n;
-  const bool* angle = fs.angle;
-  const int* free_param = fs.param;
-  const Problem pb = make_problem(model, fibers, previous, fs, ws->hint);
-  int cur = 0;
-  int32_t theta[kParameters];
-  for (int p = 0; p < kParameters; ++p) theta[p] = initial[p];
-  evaluate(pb, theta, &ws->pose, &ws->eq[cur]);
-  int mu_exp = kMuStartExp;
-  bool small_step = false;
-  int done = 0;
-  while (done < kIkIterations) {
-    ++done;
-    int32_t step[kIkMaxFree];
-    if (!solve(ws->eq[cur], n_free, mu_exp, angle, ws, step)) {
-      mu_exp = mu_exp < kMuMaxExp ? mu_exp + 1 : kMuMaxExp;
-      small_step = false;
-      continue;
-    }
-    int32_t candidate[kParameters];
-    for (int p = 0; p < kParameters; ++p) candidate[p] = theta[p];
-    small_step = true;
-    for (int i = 0; i < kIkMaxFree && i < n_free; ++i) {
-      const int p = free_param[i];
-      candidate[p] = saturate32(int64_t{theta[p]} + step[i]);
-      small_step = small_step && abs64(step[i]) < (angle[i] ? kStepTolAngleRaw : kStepTolMmRaw);
-    }
-    evaluate(pb, candidate, &ws->pose, &ws->eq[1 - cur]);
-    if (ws->eq[1 - cur].cost <= ws->eq[cur].cost + kCostNoiseRaw) {
-      cur = 1 - cur;
-      for (int p = 0; p < kParameters; ++p) theta[p] = candidate[p];
-      mu_exp = mu_exp > kMuMinExp ? mu_exp - 1 : kMuMinExp;
-    } else {
-      mu_exp = mu_exp < kMuMaxExp ? mu_exp + 1 : kMuMaxExp;
-    }
-    if (small_step) break;
-  }
-  bool gradient_small = true;
-  for (int i = 0; i < kIkMaxFree && i < n_free; ++i) {
-    gradient_small = gradient_small && abs64(ws->eq[cur].g[i]) < kGradientTolRaw;
-  }
-  for (int p = 0; p < kParameters; ++p) out->theta[p] = theta[p];
-  out->cost = ws->eq[cur].cost;
-  out->iterations = done;
-  out->converged = small_step || gradient_small;
-  out->solved = true;
-  forward(model.shape, out->theta, &ws->pose);
-  for (int d = 0; d < 5; ++d) {
-    if (fibers.points[d] != nullptr) {
-      out->digit_rms[d] = digit_rms(ws->pose, fibers.points[d], n, d, pb.step[d]);
-    }
-  }
+  solve_ik_t(FixedIk{}, model, fibers, initial, previous, ws, out, solve);
 }
 
 }  // namespace fh

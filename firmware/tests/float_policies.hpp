@@ -1,6 +1,6 @@
 // Floating-point numeric policies for the kernels written over one
 // (handmodel/kinematics.hpp, shape/bishop_kernel.hpp,
-// registration/register_kernel.hpp), for the tests only:
+// registration/register_kernel.hpp, ik/ik_kernel.hpp), for the tests only:
 // the firmware libraries are built without floating point. Run beside the
 // fixed-point policy on the same source they separate the algorithm's error
 // (floating point against the reference) from fixed point's (fixed against
@@ -16,6 +16,10 @@
 #include <Eigen/SVD>
 
 #include "handmodel/forward.hpp"
+#include <Eigen/Cholesky>
+
+#include "generated/fiber_constants.hpp"
+#include "ik/ik_kernel.hpp"
 #include "registration/register_kernel.hpp"
 #include "shape/bishop_kernel.hpp"
 
@@ -207,6 +211,266 @@ struct FloatRegister {
     T s = T(0);
     for (int i = 0; i < nt; ++i) s += (x->r * v(ws->up[j + i]) + x->t - v(ws->tmpl[i])).squaredNorm();
     *ssr = s;
+    return true;
+  }
+};
+
+// The IK in T, term for term as the reference's residuals.py / solver.py:
+// rows sqrt(w) x unit factor, Eigen's LLT for the damped solve, the strict
+// "no increase" acceptance and the 1e-7 / 1e-10 convergence tests.
+template <typename T>
+struct FloatIk {
+  using K = FloatKinematics<T>;
+  using Vec = typename K::Vec;
+  using Pose = HandPoseT<K>;
+  using Param = T;
+  using Step = T;
+  using SegStep = T;
+  struct Model {
+    HandShapeT<K> shape;
+    T dorsum_r[3][3];
+    Vec dorsum_p;
+    T cold_start[kParameters];
+  };
+  struct Fibers {
+    const Vec* points[5] = {nullptr, nullptr, nullptr, nullptr, nullptr};
+    int n = 0;
+  };
+  struct Result {
+    T theta[kParameters];
+    T digit_rms[5];
+    T cost;
+    int iterations;
+    bool converged;
+    bool solved;
+  };
+  struct Normal {
+    T h[kIkMaxFree][kIkMaxFree];
+    T g[kIkMaxFree];
+    T cost;
+  };
+  struct Workspace {
+    Normal eq[2];
+    int hint[kLocators];
+    Pose pose;
+  };
+  using StepFn = bool (*)(const Normal&, int, int, const bool*, Workspace*, T*);
+  static constexpr T kDistalPosition = T(0.1);                  // sqrt(1) x 0.1 cm/mm
+  static constexpr T kSpline = T(0.070710678118654752);         // sqrt(0.5) x 0.1
+  static constexpr T kDorsumRotation = T(3.1622776601683793);   // sqrt(10)
+  static constexpr T kDorsumPosition = T(0.001);                // 0.1 x 0.01
+  using V3 = Eigen::Matrix<T, 3, 1>;
+  static V3 v(const Vec& p) { return V3(p.x, p.y, p.z); }
+  static V3 axis(const Pose& pose, int p) {
+    return V3(pose.joint_axis[p][0], pose.joint_axis[p][1], pose.joint_axis[p][2]);
+  }
+  static bool is_angle(int p) { return p < 3 || p > 5; }
+
+  struct Row {
+    T r = T(0);
+    int n = 0;
+    int param[kParameters];
+    T j[kParameters];
+    void add(int p, T x) {
+      param[n] = p;
+      j[n] = x;
+      ++n;
+    }
+  };
+  struct Accumulator {
+    Normal* eq;
+    const int8_t* slot;
+    void add(const Row& row) {
+      eq->cost += row.r * row.r;
+      for (int a = 0; a < row.n; ++a) {
+        const int sa = slot[row.param[a]];
+        if (sa < 0) continue;
+        eq->g[sa] += row.j[a] * row.r;
+        for (int b = 0; b < row.n; ++b) {
+          const int sb = slot[row.param[b]];
+          if (sb >= 0) eq->h[sa][sb] += row.j[a] * row.j[b];
+        }
+      }
+    }
+  };
+  struct Nearest {
+    Vec point;
+    bool on_segment;
+    T tangent[3];
+  };
+
+  static void forward(const HandShapeT<K>& shape, const T (&theta)[kParameters], Pose* pose) {
+    forward_t<K>(shape, theta, pose);
+  }
+  static Accumulator accumulator(Normal* eq, const int8_t* slot, int n_free) {
+    for (int a = 0; a < n_free; ++a) {
+      for (int b = 0; b < n_free; ++b) eq->h[a][b] = T(0);
+      eq->g[a] = T(0);
+    }
+    eq->cost = T(0);
+    return Accumulator{eq, slot};
+  }
+  static V3 lever(const Vec& a, const Vec& b) { return v(a) - v(b); }
+  static int moving(int digit, int segment, int (&out)[kParameters]) {
+    int n = 0;
+    for (int p = 0; p < 6; ++p) out[n++] = p;
+    for (int k = 0; segment >= 0 && k < 2 + segment; ++k) {
+      out[n++] = kDigitParameterStart + 4 * digit + k;
+    }
+    return n;
+  }
+  static V3 column(const Pose& pose, int p, const V3& point) {
+    if (!is_angle(p)) return V3::Unit(p - 3);
+    return axis(pose, p).cross(point - V3(pose.joint_origin[p].x, pose.joint_origin[p].y,
+                                          pose.joint_origin[p].z));
+  }
+  static void point_rows(const Pose& pose, int digit, int segment, const Vec& point,
+                         const V3& residual, T c, const T* tangent, Accumulator* acc) {
+    int params[kParameters];
+    const int np = moving(digit, segment, params);
+    V3 cols[kParameters];
+    for (int k = 0; k < np; ++k) {
+      cols[k] = column(pose, params[k], v(point));
+      if (tangent != nullptr) {
+        const V3 t(tangent[0], tangent[1], tangent[2]);
+        cols[k] -= t * t.dot(cols[k]);
+      }
+    }
+    for (int a = 0; a < 3; ++a) {
+      Row row;
+      row.r = c * residual(a);
+      for (int k = 0; k < np; ++k) row.add(params[k], c * cols[k](a));
+      acc->add(row);
+    }
+  }
+  static void axis_rows(const Pose& pose, int d, const Vec* f, int n, Accumulator* acc) {
+    const V3 dir = (v(f[n - 1]) - v(f[n - 1 - kDistalDirectionSamples])).normalized();
+    const V3 u(pose.segment_rotation[d][2][0][0], pose.segment_rotation[d][2][1][0],
+               pose.segment_rotation[d][2][2][0]);
+    int params[kParameters];
+    const int np = moving(d, 2, params);
+    for (int a = 0; a < 3; ++a) {
+      Row row;
+      row.r = u(a) - dir(a);
+      for (int k = 0; k < np; ++k) {
+        if (is_angle(params[k])) row.add(params[k], axis(pose, params[k]).cross(u)(a));
+      }
+      acc->add(row);
+    }
+  }
+  static Nearest nearest(const Vec* pts, int n, const Vec& yv, T /*step*/, int* /*hint*/) {
+    const V3 y = v(yv);
+    int best_i = 0;
+    T best = (v(pts[0]) - y).squaredNorm();
+    for (int i = 1; i < n; ++i) {
+      const T d = (v(pts[i]) - y).squaredNorm();
+      if (d < best) {
+        best = d;
+        best_i = i;
+      }
+    }
+    Nearest out{pts[best_i], false, {T(0), T(0), T(0)}};
+    for (int side = 0; side < 2; ++side) {
+      const int a = side == 0 ? best_i - 1 : best_i;
+      if (a < 0 || a + 1 >= n) continue;
+      const V3 seg = v(pts[a + 1]) - v(pts[a]);
+      const T u = (y - v(pts[a])).dot(seg) / seg.squaredNorm();
+      if (!(u > T(0) && u < T(1))) continue;
+      const V3 q = v(pts[a]) + u * seg;
+      const T d = (q - y).squaredNorm();
+      if (d < best) {
+        best = d;
+        out.point = {q(0), q(1), q(2)};
+        const V3 t = seg.normalized();
+        out.on_segment = true;
+        for (int c = 0; c < 3; ++c) out.tangent[c] = t(c);
+      }
+    }
+    return out;
+  }
+  static void dorsum_rows(const Pose& pose, const Model& model, Accumulator* acc) {
+    for (int i = 0; i < 3; ++i) {
+      for (int c = 0; c < 3; ++c) {
+        const V3 col(pose.palm[0][c], pose.palm[1][c], pose.palm[2][c]);
+        Row row;
+        row.r = kDorsumRotation * (pose.palm[i][c] - model.dorsum_r[i][c]);
+        for (int p = 0; p < 3; ++p) row.add(p, kDorsumRotation * axis(pose, p).cross(col)(i));
+        acc->add(row);
+      }
+    }
+    V3 dorsum = v(pose.landmarks[0]);
+    for (int i = 0; i < 3; ++i) {
+      dorsum(i) += pose.palm[i][0] * model.shape.dorsum.x + pose.palm[i][1] * model.shape.dorsum.y +
+                   pose.palm[i][2] * model.shape.dorsum.z;
+    }
+    const V3 dp = dorsum - v(model.dorsum_p);
+    for (int a = 0; a < 4; ++a) {
+      const int ax = a < 3 ? a : 2;
+      Row row;
+      row.r = kDorsumPosition * dp(ax);
+      for (int p = 0; p < 6; ++p) row.add(p, kDorsumPosition * column(pose, p, dorsum)(ax));
+      acc->add(row);
+    }
+  }
+  static T limit(int32_t raw, int p) {
+    if (raw == INT32_MIN) return -std::numeric_limits<T>::infinity();
+    if (raw == INT32_MAX) return std::numeric_limits<T>::infinity();
+    return static_cast<T>(std::ldexp(raw, is_angle(p) ? -28 : -16));
+  }
+  static void param_rows(const T (&theta)[kParameters], const T* previous, int p,
+                         Accumulator* acc) {
+    if (previous != nullptr) {
+      const T c = is_angle(p) ? T(2) : T(0.2);  // sqrt(4), sqrt(4) x 0.1 cm/mm
+      Row row;
+      row.r = c * (theta[p] - previous[p]);
+      row.add(p, c);
+      acc->add(row);
+    }
+    const T hi = limit(gen::kUpperLimit[p], p), lo = limit(gen::kLowerLimit[p], p);
+    const T over = theta[p] > hi ? theta[p] - hi : (theta[p] < lo ? theta[p] - lo : T(0));
+    if (over != T(0)) {
+      Row row;
+      row.r = T(10) * over;
+      row.add(p, T(10));
+      acc->add(row);
+    }
+  }
+  static T longest_segment(const Vec* /*f*/, int /*n*/) { return T(0); }
+  static T add(T theta, T step) { return theta + step; }
+  static bool small(T step, bool /*angle*/) { return std::fabs(step) < T(1e-7); }
+  static bool accept(T cost_new, T cost_old) { return cost_new <= cost_old; }
+  static bool gradient_small(T g) { return std::fabs(g) < T(1e-10); }
+  static T zero_len() { return T(0); }
+  static T rms(const Pose& pose, const Vec* f, int n, int d, T step) {
+    T sum = (v(pose.locators[d]) - v(f[n - 1])).squaredNorm();
+    int count = 1;
+    for (int role = 0; role < (d == 0 ? 1 : 2); ++role) {
+      const int l = role == 0 ? 5 + d : 10 + d - 1;
+      int hint = -1;
+      sum += (v(pose.locators[l]) - v(nearest(f, n, pose.locators[l], step, &hint).point))
+                 .squaredNorm();
+      ++count;
+    }
+    return std::sqrt(sum / T(count));
+  }
+
+  // The damped solve of the reference: (H + mu diag(H) + 1e-12 I) step = -g.
+  static bool damped_step(const Normal& eq, int n, int mu_exp, const bool* /*angle*/,
+                          Workspace* /*ws*/, T* step) {
+    using Matrix = Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, 0, kIkMaxFree, kIkMaxFree>;
+    using Vector = Eigen::Matrix<T, Eigen::Dynamic, 1, 0, kIkMaxFree, 1>;
+    const T mu = static_cast<T>(std::pow(10.0, mu_exp));
+    Matrix a(n, n);
+    Vector g(n);
+    for (int i = 0; i < n; ++i) {
+      for (int j = 0; j < n; ++j) a(i, j) = eq.h[i][j];
+      a(i, i) += mu * eq.h[i][i] + T(1e-12);
+      g(i) = -eq.g[i];
+    }
+    const Eigen::LLT<Matrix> llt(a);
+    if (llt.info() != Eigen::Success) return false;
+    const Vector x = llt.solve(g);
+    for (int i = 0; i < n; ++i) step[i] = x(i);
     return true;
   }
 };

@@ -18,6 +18,7 @@
 #include <Eigen/Core>
 
 #include "ik/ik.hpp"
+#include "tests/float_policies.hpp"
 #include "tests/golden_io.hpp"
 
 namespace {
@@ -114,6 +115,90 @@ TEST(IkPolicy, FixedDoubleAndFloatSolvesAgree) {
   EXPECT_LE(as_double.worst_vs_fixed, 1e-3);
   EXPECT_LE(as_float.worst_vs_fixed, 1e-3);
   EXPECT_LE(as_double.worst_vs_reference, 1e-3);
+}
+
+}  // namespace
+
+namespace {
+
+double theta_value(int p, int32_t raw) { return std::ldexp(raw, (p >= 3 && p <= 5) ? -16 : -28); }
+
+TEST(IkPolicy, TheWholeIkInDoubleIsTheReferencesAndFixedPointCostsMicrometres) {
+  using D = fh::test::FloatIk<double>;
+  const std::vector<uint8_t> blob = fh::test::read_golden("ik.bin");
+  const uint8_t* p = blob.data() + 6;
+  const int records = fh::test::get<uint16_t>(p);
+  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  static fh::IkModel model;
+  fh::make_ik_model(h.shape, h.placement, &model);
+  static D::Model dmodel;
+  dmodel.shape = fh::test::to_float<double>(h.shape);
+  double r[3][3], t[3];
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) r[i][j] = std::ldexp(h.placement.r[i][j].raw, -30);
+    t[i] = std::ldexp(h.placement.t[i].raw, -16);
+  }
+  const double dorsum[3] = {dmodel.shape.dorsum.x, dmodel.shape.dorsum.y, dmodel.shape.dorsum.z};
+  double target[3] = {0.0, 0.0, 0.0};
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      dmodel.dorsum_r[i][j] = r[j][i];  // R^T
+      target[i] += r[j][i] * (dorsum[j] - t[j]);
+    }
+  }
+  dmodel.dorsum_p = {target[0], target[1], target[2]};
+  static fh::IkWorkspace ws;
+  static D::Workspace dws;
+  static fh::Vec3P storage[5][fh::kIkMaxFiberPoints];
+  static D::Vec dfibers[5][fh::kIkMaxFiberPoints];
+  static fh::HandPoseQ pose_fixed;
+  static D::Pose pose_double;
+  double double_vs_reference = 0.0, fixed_vs_double = 0.0;
+  int same_iterations = 0;
+  for (int k = 0; k < records; ++k) {
+    const fh::test::IkRecord rec = fh::test::get_ik_record(p, h.n_points, storage);
+    D::Fibers df;
+    df.n = rec.fibers.n;
+    for (int d = 0; d < 5; ++d) {
+      if (rec.fibers.points[d] == nullptr) continue;
+      for (int i = 0; i < df.n; ++i) {
+        const fh::Vec3P& q = rec.fibers.points[d][i];
+        dfibers[d][i] = {std::ldexp(q.x.raw, -16), std::ldexp(q.y.raw, -16),
+                         std::ldexp(q.z.raw, -16)};
+      }
+      df.points[d] = dfibers[d];
+    }
+    double initial[fh::kParameters], previous[fh::kParameters];
+    for (int q = 0; q < fh::kParameters; ++q) {
+      initial[q] = theta_value(q, rec.initial[q]);
+      previous[q] = theta_value(q, rec.previous[q]);
+    }
+    D::Result dout{};
+    fh::solve_ik_t(D{}, dmodel, df, initial, rec.has_previous ? previous : nullptr, &dws, &dout,
+                   D::damped_step);
+    fh::IkResult fout{};
+    fh::solve_ik(model, rec.fibers, rec.initial, rec.has_previous ? rec.previous : nullptr, &ws,
+                 &fout);
+    ASSERT_TRUE(dout.solved);
+    fh::forward_t<D::K>(dmodel.shape, dout.theta, &pose_double);
+    fh::forward(model.shape, fout.theta, &pose_fixed);
+    same_iterations += dout.iterations == rec.iterations ? 1 : 0;
+    for (int tip : kTips) {
+      const D::Vec& a = pose_double.landmarks[tip];
+      const double ad[3] = {a.x, a.y, a.z};
+      double_vs_reference = std::fmax(
+          double_vs_reference, std::hypot(a.x - rec.landmarks[tip][0], a.y - rec.landmarks[tip][1],
+                                          a.z - rec.landmarks[tip][2]));
+      fixed_vs_double = std::fmax(fixed_vs_double, diff_mm(pose_fixed.landmarks[tip], ad));
+    }
+  }
+  RecordProperty("double_ik_vs_reference_mm", std::to_string(double_vs_reference));
+  RecordProperty("fixed_vs_double_ik_mm", std::to_string(fixed_vs_double));
+  std::printf("IK over policies, %d frames: double vs reference %.1e mm (same iterations on %d), "
+              "fixed vs double %.1e mm\n",
+              records, double_vs_reference, same_iterations, fixed_vs_double);
+  EXPECT_LE(double_vs_reference, 1e-6);  // the algorithm is the reference's
+  EXPECT_LE(fixed_vs_double, 1e-3);      // what fixed point costs
 }
 
 }  // namespace
