@@ -4,11 +4,13 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
+#include <cstring>
 #include <random>
 #include <vector>
 
 #include "common/crc32.hpp"
 #include "link/frame.hpp"
+#include "tests/golden_io.hpp"
 #include "tests/no_heap.hpp"
 
 namespace {
@@ -176,6 +178,44 @@ TEST(FrameWriter, RefusesTooLongPayloads) {
   EXPECT_EQ(fh::encode_frame(0, 0, payload, fh::kLinkMaxPayload + 1, buf, sizeof buf), 0U);
   EXPECT_GT(fh::encode_frame(0, 0, payload, fh::kLinkMaxPayload, buf, sizeof buf), 0U);
   EXPECT_EQ(fh::encode_frame(0, 0, payload, 10, buf, 100), 0U);  // buffer below the bound
+}
+
+}  // namespace
+
+namespace {
+
+TEST(LinkGolden, FramesMatchTheHostByteForByte) {
+  // link.bin: the host's fiberhand.device.framing (the cobs package, zlib's CRC).
+  const std::vector<uint8_t> blob = fh::test::read_golden("link.bin");
+  ASSERT_GE(blob.size(), 8U);
+  ASSERT_EQ(std::memcmp(blob.data(), "FHGL", 4), 0);
+  const uint8_t* p = blob.data() + 4;
+  ASSERT_EQ(fh::test::get<uint16_t>(p), 1);
+  const int records = fh::test::get<uint16_t>(p);
+  static uint8_t buf[fh::kLinkMaxEncoded];
+  static fh::FrameReader reader;
+  reader = fh::FrameReader{};
+  for (int r = 0; r < records; ++r) {
+    const uint16_t seq = fh::test::get<uint16_t>(p);
+    const uint8_t type = fh::test::get<uint8_t>(p);
+    const uint16_t n = fh::test::get<uint16_t>(p);
+    const Bytes payload(p, p + n);
+    p += n;
+    const uint16_t wire_n = fh::test::get<uint16_t>(p);
+    const Bytes wire(p, p + wire_n);
+    p += wire_n;
+    const size_t mine = fh::encode_frame(seq, type, payload.data(), n, buf, sizeof buf);
+    ASSERT_EQ(Bytes(buf, buf + mine), wire) << "record " << r << ", " << n << " bytes";
+    bool done = false;
+    for (uint8_t b : wire) done = reader.push(b);
+    ASSERT_TRUE(done) << "record " << r;
+    EXPECT_EQ(reader.frame().sequence, seq);
+    EXPECT_EQ(reader.frame().type, type);
+    EXPECT_EQ(Bytes(reader.frame().payload, reader.frame().payload + reader.frame().length),
+              payload);
+  }
+  ASSERT_EQ(static_cast<size_t>(p - blob.data()), blob.size());
+  RecordProperty("frames", records);
 }
 
 }  // namespace

@@ -32,6 +32,10 @@ i32 initial[28], i32 previous[28] (theta raw formats), i32 fibers[digits in
 mask][n][3] (Q15.16 mm, hub frame), then the reference's f64 theta[28], f64
 landmarks[21][3], f64 cost, u8 iterations, u8 converged.
 
+Link frames (``link.bin``, magic "FHGL", `link_records`): payloads and the
+bytes the host's `encode_frame` sends for them, which the firmware's encoder
+must reproduce and its reader decode.
+
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
 error sources) is reconstructed by the float reference (`reconstruct_shape`),
@@ -57,6 +61,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from fiberhand.device.framing import MAX_PAYLOAD, encode_frame
 from fiberhand.fiberpath import root_for_placement
 from fiberhand.firmware.encode import (
     placement_bytes,
@@ -229,6 +234,31 @@ def ik_records(session: Session) -> tuple[bytes, list[bytes]]:
     return head, out
 
 
+def link_records() -> tuple[bytes, list[bytes]]:
+    """Frames as the host encodes them (fiberhand.device.framing), for the firmware to match.
+
+    Payload sizes around the COBS block length (253-255, 508) and the limit,
+    all-zero, zero-free and random payloads. Per record: u16 sequence, u8
+    type, u16 length, payload, u16 wire length, wire bytes (delimiter included).
+    """
+    rng = np.random.default_rng(SEED)
+    sizes = [0, 1, 2, 253, 254, 255, 256, 508, 509, 1000, MAX_PAYLOAD]
+    out = []
+    for i, n in enumerate(sizes * 3):
+        kind = i // len(sizes)
+        if kind == 0:
+            payload = bytes(n)  # all zero
+        elif kind == 1:
+            payload = bytes(rng.integers(1, 256, n, dtype=np.uint8))  # no zero
+        else:
+            payload = bytes(rng.integers(0, 256, n, dtype=np.uint8))
+        seq, type_ = int(rng.integers(0, 1 << 16)), int(rng.integers(0, 256))
+        wire = encode_frame(seq, type_, payload)
+        out.append(struct.pack("<HBH", seq, type_, n) + payload + struct.pack("<H", len(wire))
+                   + wire)
+    return b"", out
+
+
 def records(session: Session) -> list[bytes]:
     glove = load_glove()
     tables = build_tunnel_tables(glove, 3)
@@ -262,7 +292,8 @@ def write(out_dir: Path) -> dict[str, object]:
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}
     for name, magic, (block, recs) in (("fk.bin", b"FHGK", fk_records()),
-                                       ("ik.bin", b"FHGI", ik_records(session))):
+                                       ("ik.bin", b"FHGI", ik_records(session)),
+                                       ("link.bin", b"FHGL", link_records())):
         blob = magic + struct.pack("<HH", 1, len(recs)) + block + b"".join(recs)
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}

@@ -1,0 +1,15 @@
+"""The host's side of the device link (DESIGN.md "Device link and calibration store").
+
+`framing`: frames on the link's byte stream (COBS, CRC-32, sequence numbers),
+the layout of firmware/link/frame.hpp.
+"""
+
+from fiberhand.device.framing import (
+    MAX_PAYLOAD,
+    Frame,
+    FrameReader,
+    LinkCounters,
+    encode_frame,
+)
+
+__all__ = ["MAX_PAYLOAD", "Frame", "FrameReader", "LinkCounters", "encode_frame"]
