@@ -19,13 +19,15 @@ constexpr std::array<uint32_t, 256> kTable = make_table();
 
 }  // namespace
 
-uint32_t crc32(const uint8_t* data, size_t n) {
-  uint32_t c = 0xFFFFFFFFU;
+uint32_t crc32_update(uint32_t crc, const uint8_t* data, size_t n) {
+  uint32_t c = crc ^ 0xFFFFFFFFU;
   for (size_t i = 0; i < kCrcMaxBytes; ++i) {
     if (i >= n) break;
     c = kTable[(c ^ data[i]) & 0xFFU] ^ (c >> 8);
   }
   return c ^ 0xFFFFFFFFU;
 }
+
+uint32_t crc32(const uint8_t* data, size_t n) { return crc32_update(0, data, n); }
 
 }  // namespace fh
