@@ -59,6 +59,11 @@ add_library(fh_store STATIC store/store.cpp)
 target_link_libraries(fh_store PUBLIC fh_common)
 target_compile_options(fh_store PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+# The x86 device's file-backed flash (platform code: stdio).
+add_library(fh_platform_x86 STATIC platform/x86/file_flash.cpp)
+target_link_libraries(fh_platform_x86 PUBLIC fh_store)
+target_compile_options(fh_platform_x86 PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
 add_library(fh_pipeline STATIC pipeline/pipeline.cpp)
 target_link_libraries(fh_pipeline PUBLIC fh_registration fh_shape fh_ik)
 target_compile_options(fh_pipeline PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
@@ -86,7 +91,7 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
                tests/test_store.cpp tests/no_heap.cpp)
-target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store Eigen3::Eigen
+target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 Eigen3::Eigen
                       GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden"

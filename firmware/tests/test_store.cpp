@@ -28,7 +28,7 @@ std::vector<uint8_t> record(size_t n, uint32_t seed) {
 }
 
 std::vector<uint8_t> active(const fh::CalibrationStore& s) {
-  std::vector<uint8_t> out(kSlot);
+  std::vector<uint8_t> out(4 * kSlot);
   size_t n = 0;
   if (s.read(out.data(), out.size(), &n) != fh::StoreStatus::kOk) return {};
   out.resize(n);
@@ -167,6 +167,49 @@ TEST(CalibrationStore, ForeignAndNewerRecordsAreRefusedWithTheirReason) {
   EXPECT_EQ(reader.mount(), fh::StoreStatus::kEmpty);
   EXPECT_EQ(reader.slot_status(0), fh::StoreStatus::kNewerSchema);
   EXPECT_STREQ(fh::to_string(fh::StoreStatus::kNewerSchema), "record written by a newer firmware");
+}
+
+}  // namespace
+
+#include <unistd.h>
+
+#include <string>
+
+#include "platform/x86/file_flash.hpp"
+
+namespace {
+
+TEST(FileFlash, RecordsSurviveAReopenAndForeignImagesAreRefused) {
+  char path[] = "/tmp/fh_flash_XXXXXX";
+  const int fd = mkstemp(path);
+  ASSERT_GE(fd, 0);
+  close(fd);
+  std::remove(path);  // the flash creates its own erased image
+  const std::vector<uint8_t> r = record(4000, 3);
+  {
+    fh::FileFlash flash(path, 4 * kSlot, kSector);
+    ASSERT_TRUE(flash.ok());
+    fh::CalibrationStore store(&flash, 2 * kSlot, kGlove);
+    EXPECT_EQ(store.mount(), fh::StoreStatus::kEmpty);
+    ASSERT_EQ(store.write(r.data(), r.size()), fh::StoreStatus::kOk);
+    // NOR semantics: programming cannot set bits back.
+    const uint8_t ones[1] = {0xFF};
+    ASSERT_TRUE(flash.program(0, ones, 1));
+    uint8_t first = 0;
+    ASSERT_TRUE(flash.read(0, &first, 1));
+    EXPECT_EQ(first, 0x46);  // "F" of the magic, unchanged
+  }
+  {
+    fh::FileFlash flash(path, 4 * kSlot, kSector);  // a restarted device
+    ASSERT_TRUE(flash.ok());
+    fh::CalibrationStore store(&flash, 2 * kSlot, kGlove);
+    ASSERT_EQ(store.mount(), fh::StoreStatus::kOk);
+    EXPECT_EQ(active(store), r);
+  }
+  fh::FileFlash wrong(path, 2 * kSlot, kSector);  // an image of another size
+  EXPECT_FALSE(wrong.ok());
+  EXPECT_FALSE(fh::FileFlash("/nonexistent-dir/flash.bin", kSlot, kSector).ok());
+  std::remove(path);
 }
 
 }  // namespace

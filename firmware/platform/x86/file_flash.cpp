@@ -1,0 +1,70 @@
+#include "platform/x86/file_flash.hpp"
+
+namespace fh {
+namespace {
+
+constexpr size_t kBlock = 4096;  // bytes moved per stdio call
+
+bool seek(std::FILE* f, size_t addr) {
+  return std::fseek(f, static_cast<long>(addr), SEEK_SET) == 0;
+}
+
+}  // namespace
+
+FileFlash::FileFlash(const char* path, size_t bytes, size_t sector)
+    : bytes_(bytes), sector_(sector) {
+  file_ = std::fopen(path, "r+b");
+  if (file_ == nullptr) {
+    file_ = std::fopen(path, "w+b");
+    if (file_ == nullptr) return;
+    uint8_t erased[kBlock];
+    for (uint8_t& b : erased) b = 0xFF;
+    for (size_t at = 0; at < bytes_; at += kBlock) {
+      const size_t n = bytes_ - at < kBlock ? bytes_ - at : kBlock;
+      if (std::fwrite(erased, 1, n, file_) != n) {
+        std::fclose(file_);
+        file_ = nullptr;
+        return;
+      }
+    }
+    std::fflush(file_);
+  }
+  if (std::fseek(file_, 0, SEEK_END) != 0 || std::ftell(file_) != static_cast<long>(bytes_)) {
+    std::fclose(file_);  // not an image of this flash
+    file_ = nullptr;
+  }
+}
+
+FileFlash::~FileFlash() {
+  if (file_ != nullptr) std::fclose(file_);
+}
+
+bool FileFlash::read(size_t addr, uint8_t* out, size_t n) const {
+  if (file_ == nullptr || addr > bytes_ || n > bytes_ - addr) return false;
+  return seek(file_, addr) && std::fread(out, 1, n, file_) == n;
+}
+
+bool FileFlash::program(size_t addr, const uint8_t* data, size_t n) {
+  if (file_ == nullptr || addr > bytes_ || n > bytes_ - addr) return false;
+  uint8_t cells[kBlock];
+  for (size_t at = 0; at < n; at += kBlock) {
+    const size_t k = n - at < kBlock ? n - at : kBlock;
+    if (!read(addr + at, cells, k)) return false;
+    for (size_t i = 0; i < k; ++i) cells[i] = static_cast<uint8_t>(cells[i] & data[at + i]);
+    if (!seek(file_, addr + at) || std::fwrite(cells, 1, k, file_) != k) return false;
+  }
+  return std::fflush(file_) == 0;  // a killed process keeps what was written
+}
+
+bool FileFlash::erase_sector(size_t addr) {
+  if (file_ == nullptr || addr % sector_ != 0 || addr >= bytes_) return false;
+  uint8_t erased[kBlock];
+  for (uint8_t& b : erased) b = 0xFF;
+  for (size_t at = 0; at < sector_; at += kBlock) {
+    const size_t k = sector_ - at < kBlock ? sector_ - at : kBlock;
+    if (!seek(file_, addr + at) || std::fwrite(erased, 1, k, file_) != k) return false;
+  }
+  return std::fflush(file_) == 0;
+}
+
+}  // namespace fh
