@@ -57,10 +57,11 @@ test-host: $(STAMP) firmware
 
 # Firmware, x86-64 host build (firmware/README.md): cmake + GoogleTest via ctest.
 FW_BUILD := build/firmware-host
-FW_TOOLS := cmake g++ libgtest-dev libeigen3-dev
+FW_TOOLS := cmake g++ libgtest-dev libeigen3-dev nanopb libnanopb-dev
 firmware:
 	@command -v cmake >/dev/null && command -v g++ >/dev/null && \
-	  test -f /usr/include/gtest/gtest.h && test -d /usr/include/eigen3 || { \
+	  test -f /usr/include/gtest/gtest.h && test -d /usr/include/eigen3 && \
+	  command -v nanopb_generator.py >/dev/null && test -f /usr/include/pb.h || { \
 	  echo "installing $(FW_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FW_TOOLS); }
 	cmake -S firmware -B $(FW_BUILD) -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(FW_BUILD) -j2

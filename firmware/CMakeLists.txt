@@ -3,7 +3,7 @@
 # on x86, so any floating point in them is a compile error; tests may use
 # double as their oracle.
 cmake_minimum_required(VERSION 3.20)
-project(fiberhand_firmware LANGUAGES CXX)
+project(fiberhand_firmware LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -51,6 +51,24 @@ add_library(fh_ik STATIC ik/ik.cpp)
 target_link_libraries(fh_ik PUBLIC fh_handmodel)
 target_compile_options(fh_ik PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+# The device link's messages: proto/fiberhand/v1/device.proto -> C by Debian's
+# nanopb generator at build time, linked with Debian's nanopb runtime.
+find_program(NANOPB_GENERATOR nanopb_generator.py REQUIRED)
+find_package(nanopb CONFIG REQUIRED)
+set(FH_PROTO_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../proto)
+set(FH_PB_OUT ${CMAKE_CURRENT_BINARY_DIR}/proto)
+add_custom_command(
+  OUTPUT ${FH_PB_OUT}/fiberhand/v1/device.pb.c ${FH_PB_OUT}/fiberhand/v1/device.pb.h
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${FH_PB_OUT}
+  COMMAND ${NANOPB_GENERATOR} -q -I ${FH_PROTO_DIR} -f ${FH_PROTO_DIR}/fiberhand/v1/device.options
+          -D ${FH_PB_OUT} fiberhand/v1/device.proto
+  WORKING_DIRECTORY ${FH_PROTO_DIR}
+  DEPENDS ${FH_PROTO_DIR}/fiberhand/v1/device.proto ${FH_PROTO_DIR}/fiberhand/v1/device.options)
+add_library(fh_proto STATIC ${FH_PB_OUT}/fiberhand/v1/device.pb.c)
+target_include_directories(fh_proto PUBLIC ${FH_PB_OUT})
+target_link_libraries(fh_proto PUBLIC nanopb::protobuf-nanopb-static)
+target_compile_options(fh_proto PRIVATE ${FH_NO_FLOAT})
+
 add_library(fh_link STATIC link/frame.cpp)
 target_link_libraries(fh_link PUBLIC fh_common)
 target_compile_options(fh_link PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
@@ -90,9 +108,9 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_tracker.cpp tests/test_shape_golden.cpp
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
-               tests/test_store.cpp tests/no_heap.cpp)
-target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 Eigen3::Eigen
-                      GTest::gtest_main)
+               tests/test_store.cpp tests/test_proto.cpp tests/no_heap.cpp)
+target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 fh_proto
+                      Eigen3::Eigen GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden"
                            EIGEN_NO_MALLOC)

@@ -36,6 +36,10 @@ Link frames (``link.bin``, magic "FHGL", `link_records`): payloads and the
 bytes the host's `encode_frame` sends for them, which the firmware's encoder
 must reproduce and its reader decode.
 
+Device messages (``proto.bin``, magic "FHGP", `proto_records`): messages
+of proto/fiberhand/v1/device.proto serialized by Google protobuf, which the
+firmware decodes with nanopb and re-encodes byte for byte.
+
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
 error sources) is reconstructed by the float reference (`reconstruct_shape`),
@@ -259,6 +263,43 @@ def link_records() -> tuple[bytes, list[bytes]]:
     return b"", out
 
 
+#: Values the firmware's proto test checks after decoding (tests/test_proto.cpp).
+PROTO_T_NS = -123_456_789_012
+PROTO_BUILD_ID = "0123456789abcdef0123456789abcdef01234567"
+
+
+def proto_records() -> tuple[bytes, list[bytes]]:
+    """Device messages as Google protobuf serializes them, for nanopb to decode and re-encode.
+
+    Per record: u8 kind (1 DeviceInfo, 2 DeviceWavelengthFrame, 3 PoseFrame,
+    4 DeviceCounters), u16 length, the serialized message.
+    """
+    from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
+
+    rng = np.random.default_rng(SEED)
+    info = pb.DeviceInfo(hardware_version="FH-MCU rev A", firmware_version="0.1.0",
+                         glove_id=bytes(range(16)), handedness=pb.HANDEDNESS_RIGHT,
+                         build_id=PROTO_BUILD_ID, calibration_schema=1, link_max_payload=2048)
+    wl = rng.integers(380_000_000, 410_000_000, 390).tolist()
+    valid = bytes(int(v) for v in rng.integers(0, 2, 390))
+    frame = pb.DeviceWavelengthFrame(t_ns=PROTO_T_NS, present=0b10111, wavelengths_q8=wl,
+                                     valid=valid)
+    pose = pb.PoseFrame(t_ns=PROTO_T_NS, solved=True, converged=False, iterations=10,
+                        status=[0, 1, 2, 3, 4], detail=[0, 0, 2, 5, 0],
+                        start_index=[12, -1, 300, 0, 451],
+                        digit_rms_q16=rng.integers(0, 1 << 20, 5).tolist(),
+                        theta=rng.integers(-(1 << 31), 1 << 31, 28).tolist(),
+                        landmarks_q16=rng.integers(-(1 << 24), 1 << 24, 63).tolist(),
+                        pipeline_us=366)
+    counters = pb.DeviceCounters(frames_received=10886, link_crc_errors=3, link_lost=7,
+                                 frames_solved=10886, registration_failures=0)
+    out = []
+    for kind, msg in enumerate((info, frame, pose, counters), start=1):
+        blob = msg.SerializeToString()
+        out.append(struct.pack("<BH", kind, len(blob)) + blob)
+    return b"", out
+
+
 def records(session: Session) -> list[bytes]:
     glove = load_glove()
     tables = build_tunnel_tables(glove, 3)
@@ -293,7 +334,8 @@ def write(out_dir: Path) -> dict[str, object]:
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}
     for name, magic, (block, recs) in (("fk.bin", b"FHGK", fk_records()),
                                        ("ik.bin", b"FHGI", ik_records(session)),
-                                       ("link.bin", b"FHGL", link_records())):
+                                       ("link.bin", b"FHGL", link_records()),
+                                       ("proto.bin", b"FHGP", proto_records())):
         blob = magic + struct.pack("<HH", 1, len(recs)) + block + b"".join(recs)
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}

@@ -224,7 +224,8 @@ def test_stored_schema_is_protoc_output(tmp_path: Path) -> None:
     assert summary is not None
     (schema,) = summary.schemas.values()
     stored = {f.name: f for f in FileDescriptorSet.FromString(schema.data).file}
-    assert stored.keys() == expected.keys() == {"fiberhand/v1/recording.proto"}
+    # A recording stores only its own schema, whatever else proto/ holds (device.proto).
+    assert stored.keys() == {"fiberhand/v1/recording.proto"} and stored.keys() <= expected.keys()
     for name, fd in stored.items():
         assert _without_json_names(fd) == _without_json_names(expected[name])
 
