@@ -149,7 +149,7 @@ TEST(IkGolden, FingertipsAgreeWithTheFloatReference) {
     for (int l = 0; l < fh::kLandmarks; ++l) {
       worst_landmark = std::fmax(worst_landmark, diff_mm(pose.landmarks[l], landmarks[l]));
     }
-    if (std::getenv("FH_IK_TRACE") != nullptr) {
+    if (std::getenv("FH_IK_TRACE") != nullptr) {  // one line per frame, to diagnose a change
       double w = 0.0;
       for (int t : kTips) w = std::fmax(w, diff_mm(pose.landmarks[t], landmarks[t]));
       std::printf("record %d mask %u prev %d: ref it %d conv %d, fw it %d conv %d, tip %.2e\n", r,
