@@ -69,6 +69,11 @@ target_include_directories(fh_proto PUBLIC ${FH_PB_OUT})
 target_link_libraries(fh_proto PUBLIC nanopb::protobuf-nanopb-static)
 target_compile_options(fh_proto PRIVATE ${FH_NO_FLOAT})
 
+# The device: the calibration record (more to come with the device-link issue).
+add_library(fh_device STATIC device/calibration.cpp)
+target_link_libraries(fh_device PUBLIC fh_proto fh_registration fh_ik fh_store)
+target_compile_options(fh_device PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
 add_library(fh_link STATIC link/frame.cpp)
 target_link_libraries(fh_link PUBLIC fh_common)
 target_compile_options(fh_link PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
@@ -108,9 +113,10 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_tracker.cpp tests/test_shape_golden.cpp
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
-               tests/test_store.cpp tests/test_proto.cpp tests/no_heap.cpp)
+               tests/test_store.cpp tests/test_proto.cpp tests/test_calibration.cpp
+               tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 fh_proto
-                      Eigen3::Eigen GTest::gtest_main)
+                      fh_device Eigen3::Eigen GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden"
                            EIGEN_NO_MALLOC)

@@ -40,6 +40,10 @@ Device messages (``proto.bin``, magic "FHGP", `proto_records`): messages
 of proto/fiberhand/v1/device.proto serialized by Google protobuf, which the
 firmware decodes with nanopb and re-encodes byte for byte.
 
+Calibration record (``calibration.bin``, magic "FHGC", `calibration_records`):
+the record the host builds for the device's store, which the firmware
+parses in place (tables, placement, hand).
+
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
 error sources) is reconstructed by the float reference (`reconstruct_shape`),
@@ -65,6 +69,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from fiberhand.device.calibration import Provenance, calibration_record
 from fiberhand.device.framing import MAX_PAYLOAD, encode_frame
 from fiberhand.fiberpath import root_for_placement
 from fiberhand.firmware.encode import (
@@ -300,6 +305,26 @@ def proto_records() -> tuple[bytes, list[bytes]]:
     return b"", out
 
 
+GLOVE_ID = "FH-L1-0042"
+
+
+def calibration_records(session: Session) -> tuple[bytes, list[bytes]]:
+    """One CalibrationRecord as the host builds it (fiberhand.device.calibration).
+
+    The built-in glove's x3 tables, the golden session's scaled hand and the
+    nominal placement (as ik.bin), glove id GLOVE_ID. One record: u32 length,
+    the serialized record.
+    """
+    glove = load_glove()
+    meta = session.metadata
+    record = calibration_record(
+        GLOVE_ID, build_tunnel_tables(glove, 3),
+        scale_hand(meta.hand_length_mm, meta.hand_breadth_mm),
+        rounded_placement(glove.hub.placement), meta.hand_length_mm, meta.hand_breadth_mm,
+        provenance=Provenance(source="golden", station_id="goldens"))
+    return b"", [struct.pack("<I", len(record)) + record]
+
+
 def records(session: Session) -> list[bytes]:
     glove = load_glove()
     tables = build_tunnel_tables(glove, 3)
@@ -335,7 +360,9 @@ def write(out_dir: Path) -> dict[str, object]:
     for name, magic, (block, recs) in (("fk.bin", b"FHGK", fk_records()),
                                        ("ik.bin", b"FHGI", ik_records(session)),
                                        ("link.bin", b"FHGL", link_records()),
-                                       ("proto.bin", b"FHGP", proto_records())):
+                                       ("proto.bin", b"FHGP", proto_records()),
+                                       ("calibration.bin", b"FHGC",
+                                        calibration_records(session))):
         blob = magic + struct.pack("<HH", 1, len(recs)) + block + b"".join(recs)
         (out_dir / name).write_bytes(blob)
         files[name] = {"sha256": hashlib.sha256(blob).hexdigest(), "records": len(recs)}

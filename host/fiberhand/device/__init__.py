@@ -1,9 +1,11 @@
 """The host's side of the device link (DESIGN.md "Device link and calibration store").
 
 `framing`: frames on the link's byte stream (COBS, CRC-32, sequence numbers),
-the layout of firmware/link/frame.hpp.
+the layout of firmware/link/frame.hpp. `calibration`: the calibration record
+the device stores (proto CalibrationRecord).
 """
 
+from fiberhand.device.calibration import Provenance, calibration_record, glove_id_bytes
 from fiberhand.device.framing import (
     MAX_PAYLOAD,
     Frame,
@@ -12,4 +14,5 @@ from fiberhand.device.framing import (
     encode_frame,
 )
 
-__all__ = ["MAX_PAYLOAD", "Frame", "FrameReader", "LinkCounters", "encode_frame"]
+__all__ = ["MAX_PAYLOAD", "Frame", "FrameReader", "LinkCounters", "Provenance",
+           "calibration_record", "encode_frame", "glove_id_bytes"]

@@ -1,0 +1,143 @@
+#include "device/calibration.hpp"
+
+#include <pb_decode.h>
+
+#include "fiberhand/v1/device.pb.h"
+
+namespace fh {
+namespace {
+
+struct TableContext {
+  const uint8_t* bytes = nullptr;
+  size_t size = 0;
+};
+
+// fhtt: note where the bytes are in the record and skip them.
+bool on_fhtt(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
+  TableContext* t = static_cast<TableContext*>(*arg);
+  t->bytes = static_cast<const uint8_t*>(stream->state);  // a buffer stream's read position
+  t->size = stream->bytes_left;
+  return pb_read(stream, nullptr, stream->bytes_left);
+}
+
+struct TablesContext {
+  Calibration* out;
+  bool seen[kDigits];
+  int count;
+  bool bad;
+  TableStatus status;
+};
+
+// One TunnelTable of the repeated field.
+bool on_table(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
+  TablesContext* ctx = static_cast<TablesContext*>(*arg);
+  TableContext where;
+  fiberhand_v1_TunnelTable msg = fiberhand_v1_TunnelTable_init_zero;
+  msg.fhtt.funcs.decode = on_fhtt;
+  msg.fhtt.arg = &where;
+  if (!pb_decode(stream, fiberhand_v1_TunnelTable_fields, &msg)) return false;
+  ++ctx->count;
+  if (msg.digit >= static_cast<uint32_t>(kDigits) || ctx->seen[msg.digit] || where.bytes == nullptr) {
+    ctx->bad = true;  // reported as a missing or duplicated table
+    return true;
+  }
+  TunnelTableView view;
+  const TableStatus st = parse_tunnel_table(where.bytes, where.size, &view);
+  if (st != TableStatus::kOk || view.digit != msg.digit) {
+    ctx->status = st != TableStatus::kOk ? st : TableStatus::kBadDigit;
+    ctx->bad = true;
+    return true;
+  }
+  ctx->seen[msg.digit] = true;
+  ctx->out->tables[msg.digit] = view;
+  return true;
+}
+
+bool rotation_ok(const Unit (&r)[3][3]) {
+  // R R^T = I within 2^-16 (entries Q1.30).
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      int64_t s = 0;
+      for (int k = 0; k < 3; ++k) s += int64_t{r[i][k].raw} * r[j][k].raw;
+      const int64_t want = i == j ? int64_t{1} << 60 : 0;
+      if (abs64(s - want) > (int64_t{1} << 44)) return false;
+    }
+  }
+  return true;
+}
+
+}  // namespace
+
+const char* to_string(CalibrationStatus s) {
+  switch (s) {
+    case CalibrationStatus::kOk: return "ok";
+    case CalibrationStatus::kMalformed: return "not a calibration record";
+    case CalibrationStatus::kNewerSchema: return "calibration written for a newer firmware";
+    case CalibrationStatus::kForeignGlove: return "calibration of another glove";
+    case CalibrationStatus::kMissingTable: return "calibration lacks a digit's tunnel table";
+    case CalibrationStatus::kBadTable: return "a tunnel table is invalid";
+    case CalibrationStatus::kBadPlacement: return "hub placement is not a rigid transform";
+    case CalibrationStatus::kBadShape: return "hand shape is invalid";
+  }
+  return "unknown";
+}
+
+CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
+                                    const uint8_t (&glove_id)[kGloveIdBytes], Calibration* out,
+                                    TableStatus* table_status) {
+  TablesContext ctx{out, {}, 0, false, TableStatus::kOk};
+  fiberhand_v1_CalibrationRecord msg = fiberhand_v1_CalibrationRecord_init_zero;
+  msg.tables.funcs.decode = on_table;
+  msg.tables.arg = &ctx;
+  pb_istream_t in = pb_istream_from_buffer(record, n);
+  if (!pb_decode(&in, fiberhand_v1_CalibrationRecord_fields, &msg)) {
+    return CalibrationStatus::kMalformed;
+  }
+  if (msg.schema > kStoreSchema) return CalibrationStatus::kNewerSchema;
+  if (msg.glove_id.size != kGloveIdBytes) return CalibrationStatus::kForeignGlove;
+  for (size_t i = 0; i < kGloveIdBytes; ++i) {
+    if (msg.glove_id.bytes[i] != glove_id[i]) return CalibrationStatus::kForeignGlove;
+  }
+  if (ctx.status != TableStatus::kOk) {
+    *table_status = ctx.status;
+    return CalibrationStatus::kBadTable;
+  }
+  bool all = ctx.count == kDigits && !ctx.bad;
+  for (bool s : ctx.seen) all = all && s;
+  if (!all) return CalibrationStatus::kMissingTable;
+  if (msg.placement_count != 12) return CalibrationStatus::kBadPlacement;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) out->placement.r[i][j] = Unit{msg.placement[3 * i + j]};
+    out->placement.t[i] = Pos{msg.placement[9 + i]};
+  }
+  if (!rotation_ok(out->placement.r)) return CalibrationStatus::kBadPlacement;
+  if (msg.hand_shape_count != 73) return CalibrationStatus::kBadShape;
+  const int32_t* v = msg.hand_shape;
+  const auto vec = [&v] {
+    const Vec3P p{Pos{v[0]}, Pos{v[1]}, Pos{v[2]}};
+    v += 3;
+    return p;
+  };
+  HandShapeQ& s = out->shape;
+  for (Vec3P& b : s.base) b = vec();
+  for (auto& d : s.bone) {
+    for (Pos& b : d) {
+      b = Pos{*v++};
+      if (b.raw <= 0) return CalibrationStatus::kBadShape;
+    }
+  }
+  for (auto& row : s.thumb_rest) {
+    for (Unit& e : row) e = Unit{*v++};
+  }
+  if (!rotation_ok(s.thumb_rest)) return CalibrationStatus::kBadShape;
+  s.palm_centre = vec();
+  s.dorsum = vec();
+  for (Unit& e : s.locator_fraction) e = Unit{*v++};
+  for (Pos& e : s.locator_height) e = Pos{*v++};
+  out->hand_length_q16 = msg.hand_length_q16;
+  out->hand_breadth_q16 = msg.hand_breadth_q16;
+  out->left = msg.handedness == fiberhand_v1_Handedness_HANDEDNESS_LEFT;
+  return CalibrationStatus::kOk;
+}
+
+}  // namespace fh

@@ -1,0 +1,99 @@
+// The calibration record as the host builds it (golden/calibration.bin from
+// fiberhand.device.calibration) parsed in place by the firmware, and every
+// kind of bad record refused with its reason.
+#include <gtest/gtest.h>
+
+#include <cstdint>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "device/calibration.hpp"
+#include "tests/golden_io.hpp"
+#include "tests/no_heap.hpp"
+
+namespace {
+
+using fh::CalibrationStatus;
+using fh::test::get;
+using fh::test::read_golden;
+
+constexpr uint8_t kGlove[fh::kGloveIdBytes] = {'F', 'H', '-', 'L', '1', '-', '0', '0', '4', '2'};
+constexpr const char* kTableFiles[fh::kDigits] = {"thumb", "index", "middle", "ring", "pinky"};
+
+std::vector<uint8_t> record_bytes() {
+  const std::vector<uint8_t> blob = read_golden("calibration.bin");
+  const uint8_t* p = blob.data() + 4;
+  EXPECT_EQ(get<uint16_t>(p), 1);
+  EXPECT_EQ(get<uint16_t>(p), 1);
+  const uint32_t n = get<uint32_t>(p);
+  return std::vector<uint8_t>(p, p + n);
+}
+
+TEST(Calibration, TheHostsRecordParsesInPlace) {
+  const std::vector<uint8_t> rec = record_bytes();
+  static fh::Calibration cal;
+  fh::TableStatus ts = fh::TableStatus::kOk;
+  const unsigned long before = fh::test::g_allocations;
+  ASSERT_EQ(fh::parse_calibration(rec.data(), rec.size(), kGlove, &cal, &ts), CalibrationStatus::kOk);
+  EXPECT_EQ(fh::test::g_allocations, before);
+  // The tables are the built-in glove's, byte for byte, pointing into the record.
+  for (int d = 0; d < fh::kDigits; ++d) {
+    const std::vector<uint8_t> want = read_golden(std::string("tables/") + kTableFiles[d] + ".fhtt");
+    fh::TunnelTableView w;
+    ASSERT_EQ(fh::parse_tunnel_table(want.data(), want.size(), &w), fh::TableStatus::kOk);
+    EXPECT_EQ(cal.tables[d].digit, d);
+    EXPECT_EQ(cal.tables[d].n_points, w.n_points);
+    EXPECT_GE(cal.tables[d].data, rec.data());
+    EXPECT_LT(cal.tables[d].data, rec.data() + rec.size());
+    EXPECT_EQ(cal.tables[d].curvature_raw(10), w.curvature_raw(10));
+  }
+  // The hand and the placement are ik.bin's (the same session, the same rounding).
+  const std::vector<uint8_t> ik = read_golden("ik.bin");
+  const uint8_t* p = ik.data() + 8;
+  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  EXPECT_EQ(std::memcmp(&cal.shape, &h.shape, sizeof cal.shape), 0);
+  EXPECT_EQ(std::memcmp(&cal.placement, &h.placement, sizeof cal.placement), 0);
+  EXPECT_FALSE(cal.left);
+  EXPECT_GT(cal.hand_length_q16, 150 * 65536);
+}
+
+TEST(Calibration, BadRecordsAreRefusedWithTheirReason) {
+  const std::vector<uint8_t> rec = record_bytes();
+  static fh::Calibration cal;
+  fh::TableStatus ts = fh::TableStatus::kOk;
+  const uint8_t other[fh::kGloveIdBytes] = {'F', 'H', '-', 'L', '1', '-', '0', '0', '0', '7'};
+  EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size(), other, &cal, &ts),
+            CalibrationStatus::kForeignGlove);
+  // Truncated: the protobuf stream ends inside a field.
+  EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size() / 2, kGlove, &cal, &ts),
+            CalibrationStatus::kMalformed);
+  // A flipped byte inside the first table's points: its own CRC catches it.
+  std::vector<uint8_t> flipped = rec;
+  const uint8_t magic[4] = {'F', 'H', 'T', 'T'};
+  size_t at = 0;
+  for (size_t i = 0; i + 4 < flipped.size(); ++i) {
+    if (std::memcmp(&flipped[i], magic, 4) == 0) {
+      at = i;
+      break;
+    }
+  }
+  ASSERT_GT(at, 0U);
+  flipped[at + 200] ^= 0x10;
+  EXPECT_EQ(fh::parse_calibration(flipped.data(), flipped.size(), kGlove, &cal, &ts),
+            CalibrationStatus::kBadTable);
+  EXPECT_EQ(ts, fh::TableStatus::kBadCrc);
+  // Random bytes are not a record.
+  std::vector<uint8_t> noise(rec.size());
+  uint32_t x = 12345;
+  for (uint8_t& b : noise) {
+    x = x * 1103515245U + 12345U;
+    b = static_cast<uint8_t>(x >> 24);
+  }
+  EXPECT_NE(fh::parse_calibration(noise.data(), noise.size(), kGlove, &cal, &ts),
+            CalibrationStatus::kOk);
+  // An empty record has no tables.
+  EXPECT_NE(fh::parse_calibration(rec.data(), 0, kGlove, &cal, &ts), CalibrationStatus::kOk);
+}
+
+}  // namespace
