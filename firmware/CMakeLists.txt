@@ -70,8 +70,8 @@ target_link_libraries(fh_proto PUBLIC nanopb::protobuf-nanopb-static)
 target_compile_options(fh_proto PRIVATE ${FH_NO_FLOAT})
 
 # The device: the calibration record (more to come with the device-link issue).
-add_library(fh_device STATIC device/calibration.cpp)
-target_link_libraries(fh_device PUBLIC fh_proto fh_registration fh_ik fh_store)
+add_library(fh_device STATIC device/calibration.cpp device/device.cpp)
+target_link_libraries(fh_device PUBLIC fh_proto fh_pipeline fh_store fh_link)
 target_compile_options(fh_device PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 add_library(fh_link STATIC link/frame.cpp)
@@ -114,6 +114,7 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
                tests/test_store.cpp tests/test_proto.cpp tests/test_calibration.cpp
+               tests/test_device.cpp
                tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 fh_proto
                       fh_device Eigen3::Eigen GTest::gtest_main)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 from cobs import cobs
 
-MAX_PAYLOAD = 2048
+MAX_PAYLOAD = 4096  # firmware kLinkMaxPayload
 _HEADER = struct.Struct("<HBH")
 _CRC = struct.Struct("<I")
 MAX_FRAME = _HEADER.size + MAX_PAYLOAD + _CRC.size
