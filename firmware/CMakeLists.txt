@@ -96,6 +96,11 @@ add_executable(fh_replay replay/replay_main.cpp)
 target_link_libraries(fh_replay PRIVATE fh_pipeline)
 target_compile_options(fh_replay PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+# The x86 device process (platform code: POSIX sockets): fiberhand-fw-sim.
+add_executable(fiberhand-fw-sim platform/x86/device_main.cpp)
+target_link_libraries(fiberhand-fw-sim PRIVATE fh_device fh_platform_x86)
+target_compile_options(fiberhand-fw-sim PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
 # Benchmark program (make bench, tools/bench/bench.py); not a test.
 add_executable(fh_bench bench/bench_stages.cpp)
 target_link_libraries(fh_bench PRIVATE fh_registration fh_shape fh_ik)

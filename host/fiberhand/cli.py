@@ -8,6 +8,9 @@
     fiberhand demo     (the same options; --out default build/demo)
     fiberhand replay SESSION.mcap [--out POSES.npz] [--compare] [--placement self|nominal]
                      [--multiplier 3]
+    fiberhand device --port URL info | counters | reset | read-calib OUT.pb
+                     | write-calib CALIB.pb [--no-verify] | verify CALIB.pb
+                     | replay SESSION.mcap [--out POSES.npz]
 
 User errors (a bad glove file, bad values, an unwritable directory) print
 one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
@@ -326,6 +329,71 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_device(args: argparse.Namespace) -> int:
+    from fiberhand.device.client import DeviceClient, DeviceError, session_frames
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet:
+            print(f"\r{args.action}: {done}/{total} bytes ({100 * done // max(total, 1)} %)",
+                  end="" if done < total else "\n", file=sys.stderr)
+
+    try:
+        with DeviceClient(args.port, timeout_s=args.timeout) as dev:
+            if args.action == "info":
+                i = dev.info()
+                print(f"glove {i.glove_id.rstrip(bytes(1)).decode(errors='replace')} "
+                      f"({'left' if i.handedness == 2 else 'right'}), hardware "
+                      f"{i.hardware_version}, firmware {i.firmware_version} ({i.build_id}), "
+                      f"calibration schema {i.calibration_schema}, link payload "
+                      f"{i.link_max_payload} bytes")
+            elif args.action == "counters":
+                c = dev.counters()
+                for field in c.DESCRIPTOR.fields:
+                    print(f"{field.name:<24} {getattr(c, field.name)}")
+            elif args.action == "reset":
+                dev.reset()
+                print("reset")
+            elif args.action == "read-calib":
+                data = dev.read_calibration(progress)
+                args.file.write_bytes(data)
+                print(f"wrote {len(data)} bytes to {args.file}")
+            elif args.action in ("write-calib", "verify"):
+                if not args.file.is_file():
+                    raise UserError(f"{args.file} does not exist")
+                record = args.file.read_bytes()
+                if args.action == "write-calib":
+                    seq = dev.write_calibration(record, progress)
+                    print(f"calibration written ({len(record)} bytes), sequence {seq}")
+                if args.action == "verify" or not args.no_verify:
+                    if dev.read_calibration() != record:
+                        raise UserError("verification failed: the device holds other bytes")
+                    print("verified: the device's calibration equals the file")
+            elif args.action == "replay":
+                from fiberhand.recording import read_session
+
+                if not args.file.is_file():
+                    raise UserError(f"{args.file} does not exist")
+                frames = session_frames(read_session(args.file))
+                poses = []
+                for k, f in enumerate(frames):
+                    poses.append(dev.inject(f))
+                    if not args.quiet and (k + 1) % 300 == 0:
+                        print(f"replay: {k + 1}/{len(frames)} frames", file=sys.stderr)
+                solved = sum(p.solved for p in poses)
+                print(f"replayed {len(poses)} frames through the device, {solved} solved")
+                if args.out is not None:
+                    np.savez_compressed(
+                        args.out, t_ns=np.array([p.t_ns for p in poses]),
+                        solved=np.array([p.solved for p in poses]),
+                        theta=np.array([list(p.theta) for p in poses]),
+                        landmarks_q16=np.array([list(p.landmarks_q16) for p in poses]),
+                        status=np.array([list(p.status) for p in poses]))
+                    print(f"wrote {args.out}")
+    except DeviceError as exc:
+        raise UserError(f"device: {exc}") from exc
+    return 0
+
+
 # ---------------------------------------------------------------- parser
 
 
@@ -406,6 +474,28 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--multiplier", type=_positive_int, default=3,
                    help="upsampling multiplier of the tunnel tables (3)")
     r.set_defaults(func=_cmd_replay)
+
+    v = sub.add_parser("device", help="talk to a glove's device over the link (or the x86 "
+                                      "fiberhand-fw-sim)")
+    v.add_argument("--port", required=True,
+                   help="serial device path or socket://host:port (pyserial URL)")
+    v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply (5)")
+    v.add_argument("--quiet", action="store_true", help="no progress lines")
+    vs = v.add_subparsers(dest="action", required=True, metavar="ACTION")
+    vs.add_parser("info", help="hardware, firmware, glove id")
+    vs.add_parser("counters", help="link and pipeline counters")
+    vs.add_parser("reset", help="forget the previous frame")
+    a = vs.add_parser("read-calib", help="save the device's calibration record")
+    a.add_argument("file", type=Path, metavar="OUT.pb")
+    a = vs.add_parser("write-calib", help="write a calibration record (verified by default)")
+    a.add_argument("file", type=Path, metavar="CALIB.pb")
+    a.add_argument("--no-verify", action="store_true", help="skip the read-back")
+    a = vs.add_parser("verify", help="compare the device's calibration with a file")
+    a.add_argument("file", type=Path, metavar="CALIB.pb")
+    a = vs.add_parser("replay", help="run a recording's frames through the device")
+    a.add_argument("file", type=Path, metavar="SESSION.mcap")
+    a.add_argument("--out", type=Path, default=None, metavar="POSES.npz")
+    v.set_defaults(func=_cmd_device)
     return parser
 
 

@@ -43,7 +43,7 @@ LAYOUT_VERSION = 1
 DIGIT_STATUS = ("ok", "fiber_missing", "shape_failed", "registration_failed", "not_converged")
 
 _N_DIGITS, _N_CORES, _N_GRATINGS = 5, 3, 26
-_FRAME_DTYPE = np.dtype([
+FRAME_DTYPE = np.dtype([
     ("t_ns", "<i8"), ("present", "u1"),
     ("wavelengths", "<i4", (_N_DIGITS, _N_CORES, _N_GRATINGS)),
     ("valid", "u1", (_N_DIGITS, _N_CORES, _N_GRATINGS)),
@@ -122,7 +122,7 @@ def replay_binary() -> Path:
 def encode_frames(session: Session) -> bytes:
     """The session's wavelength frames in the FHRP frame layout."""
     frames = np.flatnonzero(session.has_wavelengths)
-    out = np.zeros(frames.size, dtype=_FRAME_DTYPE)
+    out = np.zeros(frames.size, dtype=FRAME_DTYPE)
     out["t_ns"] = session.t_ns[frames]
     present = session.wavelengths_present[frames]  # (G, 5)
     out["present"] = (present * (1 << np.arange(_N_DIGITS))).sum(axis=1)

@@ -1,0 +1,136 @@
+// fiberhand-fw-sim: the x86 firmware as a device process, serving the device
+// link on TCP so the host's real `fiberhand device` commands talk to it over
+// a real byte stream.
+//
+//   fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left]
+//
+// PORT 0 picks a free port; the process prints "listening on HOST:PORT" once
+// it accepts connections (one client at a time). FILE is the calibration
+// flash (created erased when missing), so a calibration written survives a
+// restart and a process killed mid-write leaves what a power cut would.
+// Link frames (firmware/link/frame.hpp) of type 1 are Commands; each gets one
+// frame of type 2, the Reply.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+
+#include "device/device.hpp"
+#include "platform/x86/file_flash.hpp"
+
+namespace {
+
+constexpr size_t kSector = 4096;
+constexpr size_t kSlot = 6 * kSector;  // 24 KiB per calibration slot
+constexpr uint8_t kTypeCommand = 1;
+constexpr uint8_t kTypeReply = 2;
+
+int usage() {
+  std::fprintf(stderr,
+               "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left]\n");
+  return 2;
+}
+
+bool send_all(int fd, const uint8_t* data, size_t n) {
+  while (n > 0) {
+    const ssize_t k = send(fd, data, n, MSG_NOSIGNAL);
+    if (k <= 0) return false;
+    data += k;
+    n -= static_cast<size_t>(k);
+  }
+  return true;
+}
+
+// Static: the device with its buffers and pipeline is ~100 KB, as on the MCU.
+fh::FrameReader g_reader;
+uint8_t g_reply[fh::kLinkMaxPayload];
+uint8_t g_wire[fh::kLinkMaxEncoded];
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const char* listen_at = nullptr;
+  const char* flash_path = nullptr;
+  fh::DeviceIdentity id{"FH-MCU x86 sim", "0.1.0", "x86-sim", {}, false};
+  const char* glove = "FH-L1-0001";
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--listen") == 0 && i + 1 < argc) {
+      listen_at = argv[++i];
+    } else if (std::strcmp(argv[i], "--flash") == 0 && i + 1 < argc) {
+      flash_path = argv[++i];
+    } else if (std::strcmp(argv[i], "--glove-id") == 0 && i + 1 < argc) {
+      glove = argv[++i];
+    } else if (std::strcmp(argv[i], "--left") == 0) {
+      id.left = true;
+    } else {
+      return usage();
+    }
+  }
+  if (listen_at == nullptr || flash_path == nullptr) return usage();
+  const size_t glove_len = std::strlen(glove);
+  if (glove_len == 0 || glove_len > fh::kGloveIdBytes) {
+    std::fprintf(stderr, "fiberhand-fw-sim: glove id must be 1..16 bytes\n");
+    return 2;
+  }
+  std::memcpy(id.glove_id, glove, glove_len);
+  char host[64] = {};
+  const char* colon = std::strrchr(listen_at, ':');
+  if (colon == nullptr || static_cast<size_t>(colon - listen_at) >= sizeof host) return usage();
+  std::memcpy(host, listen_at, static_cast<size_t>(colon - listen_at));
+  const int port = std::atoi(colon + 1);
+
+  static fh::FileFlash flash(flash_path, 2 * kSlot, kSector);
+  if (!flash.ok()) {
+    std::fprintf(stderr, "fiberhand-fw-sim: cannot use %s as a %zu-byte flash image\n", flash_path,
+                 2 * kSlot);
+    return 2;
+  }
+  static fh::Device device(&flash, kSlot, id);
+  const fh::StoreStatus boot = device.boot();
+  std::fprintf(stderr, "fiberhand-fw-sim: calibration %s\n",
+               boot == fh::StoreStatus::kOk ? "loaded" : fh::to_string(boot));
+  device.set_link_counters(&g_reader.counters());
+
+  const int server = socket(AF_INET, SOCK_STREAM, 0);
+  const int one = 1;
+  setsockopt(server, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  if (inet_pton(AF_INET, host, &addr.sin_addr) != 1 ||
+      bind(server, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 || listen(server, 1) != 0) {
+    std::fprintf(stderr, "fiberhand-fw-sim: cannot listen on %s\n", listen_at);
+    return 2;
+  }
+  socklen_t len = sizeof addr;
+  getsockname(server, reinterpret_cast<sockaddr*>(&addr), &len);
+  std::printf("listening on %s:%d\n", host, ntohs(addr.sin_port));
+  std::fflush(stdout);
+  uint16_t sequence = 0;
+  for (;;) {
+    const int client = accept(server, nullptr, nullptr);
+    if (client < 0) continue;
+    setsockopt(client, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    uint8_t buf[4096];
+    for (;;) {
+      const ssize_t n = recv(client, buf, sizeof buf, 0);
+      if (n <= 0) break;
+      bool ok = true;
+      for (ssize_t i = 0; i < n && ok; ++i) {
+        if (!g_reader.push(buf[i])) continue;
+        const fh::Frame& f = g_reader.frame();
+        if (f.type != kTypeCommand) continue;  // counted as received, not answered
+        const size_t r = device.handle(f.payload, f.length, g_reply, sizeof g_reply);
+        const size_t w = fh::encode_frame(sequence++, kTypeReply, g_reply, r, g_wire, sizeof g_wire);
+        ok = send_all(client, g_wire, w);
+      }
+      if (!ok) break;
+    }
+    close(client);
+  }
+}
