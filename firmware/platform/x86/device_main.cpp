@@ -3,6 +3,10 @@
 // a real byte stream.
 //
 //   fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left]
+//                    [--power-cut-after N]
+//
+// --power-cut-after N: the process ends (exit code 3) after N more byte
+// operations on the flash, as a power cut would (tests of the store).
 //
 // PORT 0 picks a free port; the process prints "listening on HOST:PORT" once
 // it accepts connections (one client at a time). FILE is the calibration
@@ -32,7 +36,8 @@ constexpr uint8_t kTypeReply = 2;
 
 int usage() {
   std::fprintf(stderr,
-               "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left]\n");
+               "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left] "
+               "[--power-cut-after N]\n");
   return 2;
 }
 
@@ -58,6 +63,7 @@ int main(int argc, char** argv) {
   const char* flash_path = nullptr;
   fh::DeviceIdentity id{"FH-MCU x86 sim", "0.1.0", "x86-sim", {}, false};
   const char* glove = "FH-L1-0001";
+  long long cut_after = -1;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--listen") == 0 && i + 1 < argc) {
       listen_at = argv[++i];
@@ -67,6 +73,8 @@ int main(int argc, char** argv) {
       glove = argv[++i];
     } else if (std::strcmp(argv[i], "--left") == 0) {
       id.left = true;
+    } else if (std::strcmp(argv[i], "--power-cut-after") == 0 && i + 1 < argc) {
+      cut_after = std::strtoll(argv[++i], nullptr, 10);
     } else {
       return usage();
     }
@@ -92,6 +100,7 @@ int main(int argc, char** argv) {
   }
   static fh::Device device(&flash, kSlot, id);
   const fh::StoreStatus boot = device.boot();
+  if (cut_after >= 0) flash.die_after(static_cast<size_t>(cut_after));
   std::fprintf(stderr, "fiberhand-fw-sim: calibration %s\n",
                boot == fh::StoreStatus::kOk ? "loaded" : fh::to_string(boot));
   device.set_link_counters(&g_reader.counters());

@@ -1,5 +1,7 @@
 #include "platform/x86/file_flash.hpp"
 
+#include <cstdlib>
+
 namespace fh {
 namespace {
 
@@ -35,6 +37,15 @@ FileFlash::FileFlash(const char* path, size_t bytes, size_t sector)
   }
 }
 
+bool FileFlash::spend(size_t n) {
+  if (!limited_) return true;
+  if (n <= budget_) {
+    budget_ -= n;
+    return true;
+  }
+  return false;
+}
+
 FileFlash::~FileFlash() {
   if (file_ != nullptr) std::fclose(file_);
 }
@@ -48,10 +59,16 @@ bool FileFlash::program(size_t addr, const uint8_t* data, size_t n) {
   if (file_ == nullptr || addr > bytes_ || n > bytes_ - addr) return false;
   uint8_t cells[kBlock];
   for (size_t at = 0; at < n; at += kBlock) {
-    const size_t k = n - at < kBlock ? n - at : kBlock;
+    size_t k = n - at < kBlock ? n - at : kBlock;
+    const bool last = !spend(k);
+    if (last) k = budget_;  // the bytes programmed before the supply drops
     if (!read(addr + at, cells, k)) return false;
     for (size_t i = 0; i < k; ++i) cells[i] = static_cast<uint8_t>(cells[i] & data[at + i]);
     if (!seek(file_, addr + at) || std::fwrite(cells, 1, k, file_) != k) return false;
+    if (last) {
+      std::fflush(file_);
+      std::_Exit(3);
+    }
   }
   return std::fflush(file_) == 0;  // a killed process keeps what was written
 }
@@ -61,8 +78,14 @@ bool FileFlash::erase_sector(size_t addr) {
   uint8_t erased[kBlock];
   for (uint8_t& b : erased) b = 0xFF;
   for (size_t at = 0; at < sector_; at += kBlock) {
-    const size_t k = sector_ - at < kBlock ? sector_ - at : kBlock;
+    size_t k = sector_ - at < kBlock ? sector_ - at : kBlock;
+    const bool last = !spend(k);
+    if (last) k = budget_;
     if (!seek(file_, addr + at) || std::fwrite(erased, 1, k, file_) != k) return false;
+    if (last) {
+      std::fflush(file_);
+      std::_Exit(3);
+    }
   }
   return std::fflush(file_) == 0;
 }

@@ -28,7 +28,18 @@ class FileFlash final : public Flash {
   bool program(size_t addr, const uint8_t* data, size_t n) override;
   bool erase_sector(size_t addr) override;
 
+  // Fault injection for power-cut tests of the whole device: after `bytes`
+  // more byte operations the process ends at once (std::_Exit, exit code 3),
+  // as if the supply dropped; what was written until then stays in the file.
+  void die_after(size_t bytes) {
+    budget_ = bytes;
+    limited_ = true;
+  }
+
  private:
+  bool spend(size_t n);  // false never returns: the process has ended
+  size_t budget_ = 0;
+  bool limited_ = false;
   std::FILE* file_ = nullptr;
   size_t bytes_;
   size_t sector_;

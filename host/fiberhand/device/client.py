@@ -59,6 +59,12 @@ class DeviceClient:
 
     def call(self, **kind: Any) -> Any:
         """Send one Command (``kind`` its oneof field) and return the Reply."""
+        try:
+            return self._call(**kind)
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceError("", f"link lost: {exc}") from exc
+
+    def _call(self, **kind: Any) -> Any:
         pb = _pb()
         self._id = (self._id + 1) & 0xFFFFFFFF
         command = pb.Command(id=self._id, **kind)

@@ -119,3 +119,49 @@ def test_cli_device_commands(tmp_path: Path, device: DeviceProcess,
     assert "verification failed" in capsys.readouterr().err
     assert main(["device", "--port", "socket://127.0.0.1:1", "--timeout", "0.5", "info"]) == 2
     assert "cannot open" in capsys.readouterr().err
+
+
+def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -> None:
+    """The device process dies mid-write (--power-cut-after N) at offsets across the write."""
+    old = calibration_record(GLOVE_ID, TABLES, scale_hand(180.0), GLOVE.hub.placement, 180.0, 80.0)
+    new = calibration_record(GLOVE_ID, TABLES, scale_hand(200.0), GLOVE.hub.placement, 200.0, 90.0)
+    flash = tmp_path / "flash.bin"
+    first = DeviceProcess(flash)
+    try:
+        with DeviceClient(first.url) as client:
+            client.write_calibration(old)
+    finally:
+        first.stop()
+    image = flash.read_bytes()
+    # Byte operations of the write (store layout): erase the 24 KiB slot, then the
+    # 40-byte header, the padded record and the 4-byte commit marker.
+    total = 6 * 4096 + 40 + (len(new) + 3) // 4 * 4 + 4
+    offsets = sorted({*range(0, total, total // 24), total - 5, total - 4, total - 1, total})
+    outcomes = {"old": 0, "new": 0}
+    for cut in offsets:
+        flash.write_bytes(image)
+        cutting = subprocess.Popen(
+            [str(SIM), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", GLOVE_ID,
+             "--power-cut-after", str(cut)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            text=True)
+        assert cutting.stdout is not None
+        url = "socket://" + cutting.stdout.readline().split()[-1]
+        try:
+            with DeviceClient(url, timeout_s=5.0) as client:
+                client.write_calibration(new)
+        except DeviceError:
+            pass  # the supply dropped
+        if cutting.poll() is None:  # the budget outlasted the write: no cut
+            cutting.kill()
+        cutting.wait(timeout=10)
+        after = DeviceProcess(flash)
+        try:
+            with DeviceClient(after.url) as client:
+                now = client.read_calibration()
+        finally:
+            after.stop()
+        assert now in (old, new), f"cut after {cut} byte operations"
+        outcomes["old" if now == old else "new"] += 1
+        if cut < total:
+            assert now == old, f"cut after {cut}: the write committed early"
+    assert outcomes["new"] >= 1 and outcomes["old"] >= len(offsets) - 2
