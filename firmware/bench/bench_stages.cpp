@@ -118,13 +118,14 @@ int main(int argc, char** argv) {
   const auto t3 = clock::now();
   // IK: every ik.bin frame from its recorded start (and previous-frame term).
   const std::vector<uint8_t> ik_blob = fh::test::read_file(dir + "/ik.bin");
-  if (ik_blob.size() < 8) {
-    std::fprintf(stderr, "bench: ik.bin missing in %s\n", dir.c_str());
+  const fh::test::IkGoldenFile ik_file = fh::test::parse_ik_golden(ik_blob);
+  if (ik_file.records == 0) {
+    std::fprintf(stderr, "bench: ik.bin missing or not version 1 in %s\n", dir.c_str());
     return 2;
   }
-  p = ik_blob.data() + 6;
-  const int n_ik = get<uint16_t>(p);
-  const fh::test::IkHeader ik_head = fh::test::get_ik_header(p);
+  p = ik_file.first;
+  const int n_ik = ik_file.records;
+  const fh::test::IkHeader& ik_head = ik_file.header;
   auto model = std::make_unique<fh::IkModel>();
   fh::make_ik_model(ik_head.shape, ik_head.placement, model.get());
   struct Storage {

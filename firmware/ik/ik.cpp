@@ -73,8 +73,7 @@ struct Row {
 
 class Accumulator {
  public:
-  Accumulator(IkWorkspace::Normal* eq, const int8_t* slot, int n_free)
-      : eq_(eq), slot_(slot), n_free_(n_free) {
+  Accumulator(IkWorkspace::Normal* eq, const int8_t* slot, int n_free) : eq_(eq), slot_(slot) {
     for (int a = 0; a < kIkMaxFree && a < n_free; ++a) {
       for (int b = 0; b < kIkMaxFree && b < n_free; ++b) eq->h[a][b] = 0;
       eq->g[a] = 0;
@@ -98,12 +97,9 @@ class Accumulator {
       for (int b = 0; b < kParameters && b < m; ++b) eq_->h[s[a]][s[b]] += v[a] * v[b];
     }
   }
-  int n_free() const { return n_free_; }
-
  private:
   IkWorkspace::Normal* eq_;
   const int8_t* slot_;
-  int n_free_;
 };
 
 struct V3 {
@@ -203,19 +199,6 @@ int64_t dist2(const Vec3P& a, const Vec3P& b) {
 // root per sample would cost more than it saves: the top 6 bits t of v,
 // normalised by an even shift, through tables of floor(sqrt(t 2^58)) and
 // ceil(sqrt((t + 1) 2^58)).
-constexpr uint64_t floor_root_const(uint64_t x) {  // bisection, compile time only
-  uint64_t lo = 0, hi = uint64_t{1} << 32;
-  for (int k = 0; k < 34; ++k) {
-    const uint64_t mid = lo + (hi - lo + 1) / 2;
-    if (mid <= (uint64_t{1} << 32) - 1 && mid * mid <= x) {
-      lo = mid;
-    } else {
-      hi = mid - 1;
-    }
-  }
-  return lo;
-}
-
 struct RootBoundTables {
   uint64_t lo[64];
   uint64_t hi[64];
@@ -224,9 +207,9 @@ struct RootBoundTables {
 constexpr RootBoundTables make_root_bound_tables() {
   RootBoundTables t{};
   for (int i = 16; i < 64; ++i) {
-    t.lo[i] = floor_root_const(static_cast<uint64_t>(i) << 58);
+    t.lo[i] = floor_sqrt_constexpr(static_cast<uint64_t>(i) << 58);
     // (i + 1) 2^58 - 1 < (i + 1) 2^58: floor root + 1 bounds every v in the interval.
-    t.hi[i] = floor_root_const((static_cast<uint64_t>(i + 1) << 58) - 1) + 1;
+    t.hi[i] = floor_sqrt_constexpr((static_cast<uint64_t>(i + 1) << 58) - 1) + 1;
   }
   return t;
 }

@@ -37,19 +37,6 @@ namespace {
 
 // ceil(sqrt((t + 1) 2^56)) for the top byte t (64..255) of a value in
 // [2^62, 2^64): an overestimate of the root good to 8 bits.
-constexpr uint64_t ceil_sqrt_const(uint64_t v) {
-  uint64_t lo = 0, hi = uint64_t{1} << 32;  // bisection: bounded, compile time only
-  for (int i = 0; i < 34; ++i) {
-    const uint64_t mid = lo + (hi - lo) / 2;
-    if (mid * mid >= v) {
-      hi = mid;
-    } else {
-      lo = mid + 1;
-    }
-  }
-  return lo;
-}
-
 struct RootSeeds {
   uint32_t v[256];
 };
@@ -58,7 +45,8 @@ constexpr RootSeeds make_root_seeds() {
   RootSeeds s{};
   for (int t = 64; t < 256; ++t) {
     const uint64_t top = static_cast<uint64_t>(t + 1) << 56;  // t = 255: 2^64, use 2^32
-    s.v[t] = t == 255 ? 0xFFFFFFFFU : static_cast<uint32_t>(ceil_sqrt_const(top));
+    const uint64_t f = floor_sqrt_constexpr(top);
+    s.v[t] = t == 255 ? 0xFFFFFFFFU : static_cast<uint32_t>(f * f < top ? f + 1 : f);  // ceil
   }
   return s;
 }
@@ -68,20 +56,6 @@ constexpr RootSeeds kRootSeeds = make_root_seeds();
 }  // namespace
 
 namespace {
-
-// floor(sqrt(v)) by bisection, for the compile-time seed table only.
-constexpr uint64_t floor_sqrt_const(uint64_t v) {
-  uint64_t lo = 0, hi = uint64_t{1} << 32;
-  for (int i = 0; i < 34; ++i) {
-    const uint64_t mid = lo + (hi - lo + 1) / 2;
-    if (mid * mid <= v) {
-      lo = mid;
-    } else {
-      hi = mid - 1;
-    }
-  }
-  return lo;
-}
 
 // 1 / sqrt(x) in Q2.30 at the middle of each top-byte interval of x in [1/4, 1):
 // x ~ (t + 1/2) / 256, so 2^30 / sqrt(x) = sqrt(2^69 / (2t + 1)).
@@ -93,7 +67,7 @@ constexpr RsqrtSeeds make_rsqrt_seeds() {
   RsqrtSeeds s{};
   for (int t = 64; t < 256; ++t) {
     s.v[t] = static_cast<uint32_t>(
-        16 * floor_sqrt_const((uint64_t{1} << 61) / static_cast<uint64_t>(2 * t + 1)));
+        16 * floor_sqrt_constexpr((uint64_t{1} << 61) / static_cast<uint64_t>(2 * t + 1)));
   }
   return s;
 }

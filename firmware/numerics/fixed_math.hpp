@@ -17,6 +17,21 @@ namespace fh {
 // Leading zero bits of a nonzero 64-bit value (63 for 1); 64 for 0.
 inline int clz64(uint64_t v) { return v == 0 ? 64 : __builtin_clzll(v); }
 
+// floor(sqrt(v)) by bisection, for tables built at compile time (slow, exact).
+constexpr uint64_t floor_sqrt_constexpr(uint64_t v) {
+  uint64_t lo = 0, hi = (uint64_t{1} << 32) - 1;
+  for (int k = 0; k < 34; ++k) {
+    const uint64_t mid = lo + (hi - lo + 1) / 2;
+    if (mid * mid <= v) {
+      lo = mid;
+    } else {
+      hi = mid - 1;
+    }
+    if (lo == hi) break;
+  }
+  return lo;
+}
+
 // floor(sqrt(n)), exact. Newton from a power-of-two overestimate: at most
 // 6 iterations plus one correction.
 uint32_t isqrt64(uint64_t n);

@@ -62,6 +62,25 @@ struct IkHeader {
   double cold[kParameters];
 };
 
+struct IkGoldenFile {
+  int records = 0;       // 0 when the file is not ik.bin version 1
+  IkHeader header;
+  const uint8_t* first;  // the first record
+};
+
+// ik.bin (tools/goldens/make_goldens.py ik_records) read up to its records.
+inline IkHeader get_ik_header(const uint8_t*& p);
+inline IkGoldenFile parse_ik_golden(const std::vector<uint8_t>& blob) {
+  IkGoldenFile f{};
+  if (blob.size() < 8 || std::memcmp(blob.data(), "FHGI", 4) != 0) return f;
+  const uint8_t* p = blob.data() + 4;
+  if (get<uint16_t>(p) != 1) return f;
+  f.records = get<uint16_t>(p);
+  f.header = get_ik_header(p);
+  f.first = p;
+  return f;
+}
+
 inline IkHeader get_ik_header(const uint8_t*& p) {
   IkHeader h{};
   h.shape = get_shape(p);

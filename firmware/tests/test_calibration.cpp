@@ -50,8 +50,9 @@ TEST(Calibration, TheHostsRecordParsesInPlace) {
   }
   // The hand and the placement are ik.bin's (the same session, the same rounding).
   const std::vector<uint8_t> ik = read_golden("ik.bin");
-  const uint8_t* p = ik.data() + 8;
-  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  const fh::test::IkGoldenFile file = fh::test::parse_ik_golden(ik);
+  ASSERT_GT(file.records, 0);
+  const fh::test::IkHeader& h = file.header;
   EXPECT_EQ(std::memcmp(&cal.shape, &h.shape, sizeof cal.shape), 0);
   EXPECT_EQ(std::memcmp(&cal.placement, &h.placement, sizeof cal.placement), 0);
   EXPECT_FALSE(cal.left);

@@ -44,16 +44,13 @@ struct Golden {
 Golden load() {
   Golden g{};
   g.blob = fh::test::read_golden("ik.bin");
-  EXPECT_GE(g.blob.size(), 8U);
-  EXPECT_EQ(std::memcmp(g.blob.data(), "FHGI", 4), 0);
-  const uint8_t* p = g.blob.data() + 4;
-  EXPECT_EQ(get<uint16_t>(p), 1);
-  g.records = get<uint16_t>(p);
-  const fh::test::IkHeader h = fh::test::get_ik_header(p);
-  g.n_points = h.n_points;
-  for (int q = 0; q < fh::kParameters; ++q) g.cold[q] = h.cold[q];
-  fh::make_ik_model(h.shape, h.placement, &g.model);
-  g.first = p;
+  const fh::test::IkGoldenFile f = fh::test::parse_ik_golden(g.blob);
+  EXPECT_GT(f.records, 0);
+  g.records = f.records;
+  g.n_points = f.header.n_points;
+  for (int q = 0; q < fh::kParameters; ++q) g.cold[q] = f.header.cold[q];
+  fh::make_ik_model(f.header.shape, f.header.placement, &g.model);
+  g.first = f.first;
   return g;
 }
 

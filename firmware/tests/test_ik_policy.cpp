@@ -72,9 +72,11 @@ struct PolicyRun {
 
 TEST(IkPolicy, FixedDoubleAndFloatSolvesAgree) {
   const std::vector<uint8_t> blob = fh::test::read_golden("ik.bin");
-  const uint8_t* p = blob.data() + 6;
-  const int records = fh::test::get<uint16_t>(p);
-  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  const fh::test::IkGoldenFile file = fh::test::parse_ik_golden(blob);
+  ASSERT_GT(file.records, 0);
+  const uint8_t* p = file.first;
+  const int records = file.records;
+  const fh::test::IkHeader& h = file.header;
   static fh::IkModel model;
   fh::make_ik_model(h.shape, h.placement, &model);
   static fh::IkWorkspace ws;
@@ -126,9 +128,11 @@ double theta_value(int p, int32_t raw) { return std::ldexp(raw, (p >= 3 && p <= 
 TEST(IkPolicy, TheWholeIkInDoubleIsTheReferencesAndFixedPointCostsMicrometres) {
   using D = fh::test::FloatIk<double>;
   const std::vector<uint8_t> blob = fh::test::read_golden("ik.bin");
-  const uint8_t* p = blob.data() + 6;
-  const int records = fh::test::get<uint16_t>(p);
-  const fh::test::IkHeader h = fh::test::get_ik_header(p);
+  const fh::test::IkGoldenFile file = fh::test::parse_ik_golden(blob);
+  ASSERT_GT(file.records, 0);
+  const uint8_t* p = file.first;
+  const int records = file.records;
+  const fh::test::IkHeader& h = file.header;
   static fh::IkModel model;
   fh::make_ik_model(h.shape, h.placement, &model);
   static D::Model dmodel;

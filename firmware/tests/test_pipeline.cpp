@@ -34,9 +34,9 @@ class PipelineTest : public ::testing::Test {
                 fh::TableStatus::kOk);
     }
     ik_blob_ = read_golden("ik.bin");
-    const uint8_t* p = ik_blob_.data() + 8;
-    const fh::test::IkHeader h = fh::test::get_ik_header(p);
-    fh::make_ik_model(h.shape, h.placement, &model_);
+    const fh::test::IkGoldenFile ik = fh::test::parse_ik_golden(ik_blob_);
+    ASSERT_GT(ik.records, 0);
+    fh::make_ik_model(ik.header.shape, ik.header.placement, &model_);
     // shape.bin: per glove frame, one record per digit in order.
     const std::vector<uint8_t> blob = read_golden("shape.bin");
     const uint8_t* q = blob.data() + 4;

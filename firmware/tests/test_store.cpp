@@ -180,11 +180,10 @@ TEST(CalibrationStore, ForeignAndNewerRecordsAreRefusedWithTheirReason) {
 namespace {
 
 TEST(FileFlash, RecordsSurviveAReopenAndForeignImagesAreRefused) {
-  char path[] = "/tmp/fh_flash_XXXXXX";
-  const int fd = mkstemp(path);
-  ASSERT_GE(fd, 0);
-  close(fd);
-  std::remove(path);  // the flash creates its own erased image
+  // A fresh name in gtest's temporary directory; the flash creates its own erased image.
+  const std::string name = testing::TempDir() + "fh_file_flash_" + std::to_string(getpid()) + ".bin";
+  const char* path = name.c_str();
+  std::remove(path);
   const std::vector<uint8_t> r = record(4000, 3);
   {
     fh::FileFlash flash(path, 4 * kSlot, kSector);
