@@ -12,7 +12,7 @@ import pytest
 from fiberhand.device import calibration_record
 from fiberhand.device.client import DeviceClient, DeviceError, session_frames
 from fiberhand.firmware import replay_session
-from fiberhand.firmware.replay import REPO
+from fiberhand.firmware.replay import firmware_binary
 from fiberhand.glove import load_glove
 from fiberhand.handmodel import scale_hand
 from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
@@ -20,7 +20,6 @@ from fiberhand.registration import build_tunnel_tables
 from fiberhand.simulator._synthetic import short_session
 from fiberhand.simulator.sensor import ErrorModel
 
-SIM = REPO / "build" / "firmware-host" / "fiberhand-fw-sim"
 GLOVE = load_glove()
 TABLES = build_tunnel_tables(GLOVE, 3)
 GLOVE_ID = "FH-L1-0007"
@@ -29,7 +28,7 @@ GLOVE_ID = "FH-L1-0007"
 class DeviceProcess:
     def __init__(self, flash: Path, glove_id: str = GLOVE_ID) -> None:
         self.proc = subprocess.Popen(
-            [str(SIM), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", glove_id],
+            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", glove_id],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()
@@ -141,7 +140,7 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
     for cut in offsets:
         flash.write_bytes(image)
         cutting = subprocess.Popen(
-            [str(SIM), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", GLOVE_ID,
+            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", GLOVE_ID,
              "--power-cut-after", str(cut)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True)
         assert cutting.stdout is not None

@@ -36,8 +36,8 @@ from fiberhand.registration import TunnelTable
 
 FloatArray = NDArray[np.float64]
 REPO = Path(__file__).resolve().parents[3]
-#: Where `make test-firmware` builds it; FIBERHAND_FW_REPLAY overrides.
-DEFAULT_BINARY = REPO / "build" / "firmware-host" / "fh_replay"
+#: Where `make firmware` builds the x86 programs; FIBERHAND_FW_DIR overrides.
+DEFAULT_BUILD_DIR = REPO / "build" / "firmware-host"
 LAYOUT_VERSION = 1
 #: Firmware DigitStatus values (firmware/pipeline/pipeline.hpp), in order.
 DIGIT_STATUS = ("ok", "fiber_missing", "shape_failed", "registration_failed", "not_converged")
@@ -106,17 +106,22 @@ class FirmwarePoses:
         return np.where(self.solved[:, None, None], self.landmarks_mm, np.nan)
 
 
-def replay_binary() -> Path:
-    """The fh_replay executable, or ReplayError saying how to build it."""
-    override = os.environ.get("FIBERHAND_FW_REPLAY")
-    path = Path(override) if override else DEFAULT_BINARY
+def firmware_binary(name: str) -> Path:
+    """One of the x86 firmware's programs (fh_replay, fiberhand-fw-sim), or
+    ReplayError saying how to build it."""
+    override = os.environ.get("FIBERHAND_FW_DIR")
+    path = (Path(override) if override else DEFAULT_BUILD_DIR) / name
     if not path.is_file() or not os.access(path, os.X_OK):
-        found = shutil.which("fh_replay") if not override else None
+        found = shutil.which(name) if not override else None
         if found:
             return Path(found)
-        raise ReplayError(f"fh_replay not found at {path}; build the firmware with "
-                          "`make test-firmware` (or set FIBERHAND_FW_REPLAY)")
+        raise ReplayError(f"{name} not found at {path}; build the firmware with "
+                          "`make firmware` (or set FIBERHAND_FW_DIR)")
     return path
+
+
+def replay_binary() -> Path:
+    return firmware_binary("fh_replay")
 
 
 def encode_frames(session: Session) -> bytes:

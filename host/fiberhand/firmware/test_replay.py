@@ -117,8 +117,8 @@ def test_not_an_fhrp_stream() -> None:
 
 def test_missing_binary_says_how_to_build_it(monkeypatch: pytest.MonkeyPatch,
                                              tmp_path: Path) -> None:
-    monkeypatch.setenv("FIBERHAND_FW_REPLAY", str(tmp_path / "nope"))
-    with pytest.raises(ReplayError, match="make test-firmware"):
+    monkeypatch.setenv("FIBERHAND_FW_DIR", str(tmp_path / "nope"))
+    with pytest.raises(ReplayError, match="make firmware"):
         replay_binary()
 
 
