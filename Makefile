@@ -8,16 +8,21 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
 .PHONY: all demo test test-host test-firmware firmware lint bench setup clean help
+.PHONY: firmware-tools test-sanitize fuzz fuzz-smoke fuzz-build
 
 all: test
 
 help:
 	@echo "make demo   - run the main job on the built-in default dataset"
 	@echo "make test   - install what is needed and run every test suite and check"
-	@echo "              (host pytest, firmware ctest, ruff, mypy)"
+	@echo "              (host pytest, firmware ctest, ruff, mypy, test-sanitize, fuzz-smoke)"
 	@echo "make setup  - only create build/venv with the host package"
 	@echo "make bench  - time the firmware's x86 stages beside the float reference"
 	@echo "make firmware - only build the x86 firmware (build/firmware-host)"
+	@echo "make test-sanitize - the firmware's ctest under ASan + UBSan (build/firmware-asan)"
+	@echo "make fuzz   - each firmware libFuzzer target for FUZZ_SECONDS (default 300):"
+	@echo "              executions, coverage and crashes per target (build/firmware-fuzz)"
+	@echo "make fuzz-smoke - the same for 20 s per target (part of make test)"
 	@echo "make clean  - remove build/"
 
 setup: $(STAMP)
@@ -49,32 +54,79 @@ $(STAMP): $(PIP_STAMP) $(PB_MANIFEST)
 demo: $(STAMP) firmware
 	$(VENV)/bin/fiberhand demo --out build/demo
 
-test: test-firmware test-host lint
+test: test-firmware test-sanitize fuzz-smoke test-host lint
 
 # The host tests replay sessions through the x86 firmware (fh_replay).
-test-host: $(STAMP) firmware
+test-host: $(STAMP) firmware usb-emulator-deps
 	cd host && ../$(PY) -m pytest
+
+# The emulated USB device (hil_tests/usb_emulator/README.md): umockdev's GI
+# bindings for Debian's /usr/bin/python3, its preload library, and libusb;
+# iproute2 for the CAN bridge's test in a network namespace (canbridge/README.md).
+USB_EMU_PKGS := umockdev gir1.2-umockdev-1.0 python3-gi libusb-1.0-0 iproute2
+.PHONY: usb-emulator-deps
+usb-emulator-deps:
+	@/usr/bin/python3 -c "import gi; gi.require_version('UMockdev', '1.0')" 2>/dev/null && \
+	  /sbin/ldconfig -p | grep -q libumockdev-preload.so.0 && \
+	  /sbin/ldconfig -p | grep -q libusb-1.0.so.0 && command -v ip >/dev/null || { \
+	  echo "installing $(USB_EMU_PKGS)"; apt-get update -qq && apt-get install -y -qq $(USB_EMU_PKGS); }
 
 # Firmware, x86-64 host build (firmware/README.md): cmake + GoogleTest via ctest.
 FW_BUILD := build/firmware-host
-FW_TOOLS := cmake g++ libgtest-dev libeigen3-dev nanopb libnanopb-dev
-firmware:
-	@command -v cmake >/dev/null && command -v g++ >/dev/null && \
-	  test -f /usr/include/gtest/gtest.h && test -d /usr/include/eigen3 && \
-	  command -v nanopb_generator.py >/dev/null && test -f /usr/include/pb.h || { \
-	  echo "installing $(FW_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FW_TOOLS); }
+FW_TOOLS := cmake g++ libgtest-dev libeigen3-dev nanopb libnanopb-dev libmbedtls-dev
+firmware: firmware-tools
 	cmake -S firmware -B $(FW_BUILD) -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(FW_BUILD) -j2
 
+# What every firmware build needs (also the sanitizer and fuzz builds).
+firmware-tools:
+	@command -v cmake >/dev/null && command -v g++ >/dev/null && \
+	  test -f /usr/include/gtest/gtest.h && test -d /usr/include/eigen3 && \
+	  command -v nanopb_generator.py >/dev/null && test -f /usr/include/pb.h && \
+	  test -f /usr/include/mbedtls/sha256.h || { \
+	  echo "installing $(FW_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FW_TOOLS); }
+
 test-firmware: firmware
 	ctest --test-dir $(FW_BUILD) --output-on-failure
+
+# The firmware's GoogleTest suite under ASan + UBSan (gcc), in its own build
+# (firmware/README.md, "Fuzzing and sanitizers").
+SAN_BUILD := build/firmware-asan
+test-sanitize: firmware-tools
+	cmake -S firmware -B $(SAN_BUILD) -DFH_SANITIZE=ON -DCMAKE_BUILD_TYPE=None \
+	  "-DCMAKE_C_FLAGS=-O1 -g1" "-DCMAKE_CXX_FLAGS=-O1 -g1"
+	cmake --build $(SAN_BUILD) -j2
+	ctest --test-dir $(SAN_BUILD) --output-on-failure -j2
+
+# libFuzzer targets (clang; firmware/fuzz/): `make fuzz` runs each for
+# FUZZ_SECONDS, fuzz-smoke (in make test) for FUZZ_SMOKE_SECONDS; seeds,
+# corpora, logs and crash inputs stay under $(FUZZ_BUILD).
+FUZZ_BUILD := build/firmware-fuzz
+FUZZ_SECONDS ?= 300
+FUZZ_SMOKE_SECONDS ?= 20
+FUZZ_TOOLS := clang libclang-rt-14-dev zlib1g-dev
+fuzz-build: firmware-tools
+	@command -v clang++ >/dev/null && test -f /usr/include/zlib.h && \
+	  test -f "$$(clang++ -print-resource-dir)/lib/linux/libclang_rt.fuzzer-x86_64.a" || { \
+	  echo "installing $(FUZZ_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(FUZZ_TOOLS); }
+	cmake -S firmware -B $(FUZZ_BUILD) -DFH_FUZZ=ON -DCMAKE_C_COMPILER=clang \
+	  -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=None \
+	  "-DCMAKE_C_FLAGS=-O1 -gline-tables-only" "-DCMAKE_CXX_FLAGS=-O1 -gline-tables-only"
+	cmake --build $(FUZZ_BUILD) -j2 --target fuzz_frame fuzz_calibration fuzz_device_command \
+	  fh_fuzz_seeds
+
+fuzz: fuzz-build
+	sh firmware/fuzz/run_fuzz.sh $(FUZZ_BUILD) $(FUZZ_SECONDS)
+
+fuzz-smoke: fuzz-build
+	sh firmware/fuzz/run_fuzz.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS)
 
 # Benchmarks (tools/bench/bench.py): firmware x86 vs the float reference, side by side.
 bench: $(STAMP) firmware
 	$(PY) tools/bench/bench.py
 
 lint: $(STAMP)
-	$(PY) -m ruff check --config host/pyproject.toml host tools
+	$(PY) -m ruff check --config host/pyproject.toml host tools hil_tests
 	$(PY) -m mypy --config-file host/pyproject.toml host/fiberhand tools
 
 clean:

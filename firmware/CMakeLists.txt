@@ -12,7 +12,27 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 set(FH_WARNINGS -Wall -Wextra -Wpedantic -Wconversion -Wsign-conversion -Wshadow
     -Wold-style-cast -Wcast-qual -Wnull-dereference -Wdouble-promotion -Werror)
 set(FH_FIRMWARE_FLAGS -fno-exceptions -fno-rtti ${FH_WARNINGS})
-if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+
+# Sanitizer builds, each in its own build directory (firmware/README.md,
+# "Fuzzing and sanitizers"): FH_SANITIZE runs the GoogleTest suite under ASan
+# + UBSan; FH_FUZZ (clang) adds the libFuzzer targets of fuzz/ and
+# instruments every library for coverage.
+option(FH_SANITIZE "build with -fsanitize=address,undefined" OFF)
+option(FH_FUZZ "build the libFuzzer targets in fuzz/ (clang, ASan + UBSan)" OFF)
+# UBSan's vptr check needs RTTI, which the firmware is built without.
+if(FH_SANITIZE OR FH_FUZZ)
+  set(FH_SAN -fsanitize=address,undefined -fno-sanitize=vptr -fno-sanitize-recover=all)
+  add_compile_options(${FH_SAN} -fno-omit-frame-pointer)
+  add_link_options(${FH_SAN})
+endif()
+if(FH_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+
+# The no-float guard is gcc's: clang accepts -mgeneral-regs-only on x86 but
+# lowers floating point to soft-float calls instead of refusing it, so the
+# clang fuzz build goes without it (the default build keeps the guard).
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64" AND NOT FH_FUZZ)
   set(FH_NO_FLOAT -mgeneral-regs-only)
   # Prove the guard works: floating-point code must not compile with it.
   include(CheckCXXSourceCompiles)
@@ -54,7 +74,13 @@ target_compile_options(fh_ik PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 # The device link's messages: proto/fiberhand/v1/device.proto -> C by Debian's
 # nanopb generator at build time, linked with Debian's nanopb runtime.
 find_program(NANOPB_GENERATOR nanopb_generator.py REQUIRED)
-find_package(nanopb CONFIG REQUIRED)
+if(FH_MCU)
+  # The MCU build compiles nanopb's runtime and mbedtls' SHA-256 from Debian's
+  # source packages (platform/mps2/deps.cmake).
+  include(platform/mps2/deps.cmake)
+else()
+  find_package(nanopb CONFIG REQUIRED)
+endif()
 set(FH_PROTO_DIR ${CMAKE_CURRENT_SOURCE_DIR}/../proto)
 set(FH_PB_OUT ${CMAKE_CURRENT_BINARY_DIR}/proto)
 add_custom_command(
@@ -69,9 +95,18 @@ target_include_directories(fh_proto PUBLIC ${FH_PB_OUT})
 target_link_libraries(fh_proto PUBLIC nanopb::protobuf-nanopb-static)
 target_compile_options(fh_proto PRIVATE ${FH_NO_FLOAT})
 
-# The device: the calibration record (more to come with the device-link issue).
-add_library(fh_device STATIC device/calibration.cpp device/device.cpp)
-target_link_libraries(fh_device PUBLIC fh_proto fh_pipeline fh_store fh_link)
+# SHA-256 for the factory unlock and the calibration's factory digest: Debian's
+# libmbedtls-dev on x86 (the MCU build compiles its sources).
+if(NOT FH_MCU)
+  find_path(MBEDTLS_INCLUDE_DIR mbedtls/sha256.h REQUIRED)
+  find_library(MBEDCRYPTO_LIBRARY NAMES libmbedcrypto.a mbedcrypto REQUIRED)
+endif()
+
+# The device: the calibration record, the factory unlock, the command handler.
+add_library(fh_device STATIC device/calibration.cpp device/device.cpp device/unlock.cpp
+            device/link_server.cpp)
+target_include_directories(fh_device SYSTEM PUBLIC ${MBEDTLS_INCLUDE_DIR})
+target_link_libraries(fh_device PUBLIC fh_proto fh_pipeline fh_store fh_link ${MBEDCRYPTO_LIBRARY})
 target_compile_options(fh_device PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 add_library(fh_link STATIC link/frame.cpp)
@@ -82,14 +117,33 @@ add_library(fh_store STATIC store/store.cpp)
 target_link_libraries(fh_store PUBLIC fh_common)
 target_compile_options(fh_store PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
+add_library(fh_pipeline STATIC pipeline/pipeline.cpp)
+target_link_libraries(fh_pipeline PUBLIC fh_registration fh_shape fh_ik)
+target_compile_options(fh_pipeline PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
+# The Cortex-M board (platform/mps2/README.md): its images instead of the x86
+# programs and tests.
+if(FH_MCU)
+  add_subdirectory(platform/mps2)
+  return()
+endif()
+
 # The x86 device's file-backed flash (platform code: stdio).
 add_library(fh_platform_x86 STATIC platform/x86/file_flash.cpp)
 target_link_libraries(fh_platform_x86 PUBLIC fh_store)
 target_compile_options(fh_platform_x86 PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
-add_library(fh_pipeline STATIC pipeline/pipeline.cpp)
-target_link_libraries(fh_pipeline PUBLIC fh_registration fh_shape fh_ik)
-target_compile_options(fh_pipeline PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+# The device's USB descriptors and control requests (usb/README.md), and the
+# same code behind a C ABI for the HIL tests' emulated USB device
+# (hil_tests/usb_emulator/): libfh_usb_x86.so, platform code.
+add_library(fh_usb STATIC usb/usb_device.cpp)
+target_include_directories(fh_usb PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+set_target_properties(fh_usb PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_compile_options(fh_usb PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+add_library(fh_usb_x86 SHARED platform/x86/usb_control.cpp)
+target_link_libraries(fh_usb_x86 PRIVATE fh_usb)
+set_target_properties(fh_usb_x86 PROPERTIES CXX_VISIBILITY_PRESET hidden)
+target_compile_options(fh_usb_x86 PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 # The x86 pipeline over a recorded session (fiberhand replay): platform code.
 add_executable(fh_replay replay/replay_main.cpp)
@@ -119,7 +173,7 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
                tests/test_store.cpp tests/test_proto.cpp tests/test_calibration.cpp
-               tests/test_device.cpp
+               tests/test_device.cpp tests/test_unlock.cpp
                tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 fh_proto
                       fh_device Eigen3::Eigen GTest::gtest_main)
@@ -128,3 +182,12 @@ target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURC
                            EIGEN_NO_MALLOC)
 include(GoogleTest)
 gtest_discover_tests(fh_tests)
+
+add_executable(fh_usb_tests tests/test_usb.cpp tests/no_heap.cpp)
+target_link_libraries(fh_usb_tests PRIVATE fh_usb GTest::gtest_main)
+target_compile_options(fh_usb_tests PRIVATE ${FH_WARNINGS})
+gtest_discover_tests(fh_usb_tests)
+
+if(FH_FUZZ)
+  add_subdirectory(fuzz)
+endif()

@@ -2,6 +2,9 @@
 
 #include <pb_decode.h>
 
+#include <cstring>
+
+#include "device/unlock.hpp"
 #include "fiberhand/v1/device.pb.h"
 
 namespace fh {
@@ -12,8 +15,8 @@ struct TableContext {
   size_t size = 0;
 };
 
-// fhtt: note where the bytes are in the record and skip them.
-bool on_fhtt(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
+// A length-delimited field: note where its bytes are in the record and skip them.
+bool on_bytes(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
   TableContext* t = static_cast<TableContext*>(*arg);
   t->bytes = static_cast<const uint8_t*>(stream->state);  // a buffer stream's read position
   t->size = stream->bytes_left;
@@ -22,6 +25,7 @@ bool on_fhtt(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
 
 struct TablesContext {
   Calibration* out;
+  TableContext bytes[kDigits];
   bool seen[kDigits];
   int count;
   bool bad;
@@ -33,7 +37,7 @@ bool on_table(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
   TablesContext* ctx = static_cast<TablesContext*>(*arg);
   TableContext where;
   fiberhand_v1_TunnelTable msg = fiberhand_v1_TunnelTable_init_zero;
-  msg.fhtt.funcs.decode = on_fhtt;
+  msg.fhtt.funcs.decode = on_bytes;
   msg.fhtt.arg = &where;
   if (!pb_decode(stream, fiberhand_v1_TunnelTable_fields, &msg)) return false;
   ++ctx->count;
@@ -49,6 +53,7 @@ bool on_table(pb_istream_t* stream, const pb_field_t* /*field*/, void** arg) {
     return true;
   }
   ctx->seen[msg.digit] = true;
+  ctx->bytes[msg.digit] = where;
   ctx->out->tables[msg.digit] = view;
   return true;
 }
@@ -85,15 +90,27 @@ const char* to_string(CalibrationStatus s) {
 CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
                                     const uint8_t (&glove_id)[kGloveIdBytes], Calibration* out,
                                     TableStatus* table_status) {
-  TablesContext ctx{out, {}, 0, false, TableStatus::kOk};
+  TablesContext ctx{out, {}, {}, 0, false, TableStatus::kOk};
+  TableContext alignment;
   fiberhand_v1_CalibrationRecord msg = fiberhand_v1_CalibrationRecord_init_zero;
   msg.tables.funcs.decode = on_table;
   msg.tables.arg = &ctx;
+  msg.alignment.funcs.decode = on_bytes;
+  msg.alignment.arg = &alignment;
   pb_istream_t in = pb_istream_from_buffer(record, n);
   if (!pb_decode(&in, fiberhand_v1_CalibrationRecord_fields, &msg)) {
     return CalibrationStatus::kMalformed;
   }
   if (msg.schema > kStoreSchema) return CalibrationStatus::kNewerSchema;
+  // nanopb stores the wire's integer in the enum field as it is; read its
+  // bytes, since loading an out-of-range enum is undefined behaviour.
+  int32_t handedness = 0;
+  static_assert(sizeof msg.handedness == sizeof handedness, "nanopb enums are int-sized");
+  std::memcpy(&handedness, &msg.handedness, sizeof handedness);
+  if (handedness < fiberhand_v1_Handedness_HANDEDNESS_UNSPECIFIED ||
+      handedness > fiberhand_v1_Handedness_HANDEDNESS_LEFT) {
+    return CalibrationStatus::kMalformed;
+  }
   if (msg.glove_id.size != kGloveIdBytes) return CalibrationStatus::kForeignGlove;
   for (size_t i = 0; i < kGloveIdBytes; ++i) {
     if (msg.glove_id.bytes[i] != glove_id[i]) return CalibrationStatus::kForeignGlove;
@@ -136,7 +153,17 @@ CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
   for (Pos& e : s.locator_height) e = Pos{*v++};
   out->hand_length_q16 = msg.hand_length_q16;
   out->hand_breadth_q16 = msg.hand_breadth_q16;
-  out->left = msg.handedness == fiberhand_v1_Handedness_HANDEDNESS_LEFT;
+  out->left = handedness == fiberhand_v1_Handedness_HANDEDNESS_LEFT;
+  // In a fixed order, whatever order the fields came in.
+  Sha256 h;
+  for (const TableContext& t : ctx.bytes) {
+    h.update_u32(static_cast<uint32_t>(t.size));
+    h.update(t.bytes, t.size);
+  }
+  h.update_u32(static_cast<uint32_t>(handedness));
+  h.update_u32(static_cast<uint32_t>(alignment.size));
+  if (alignment.bytes != nullptr) h.update(alignment.bytes, alignment.size);
+  h.finish(out->factory_digest);
   return CalibrationStatus::kOk;
 }
 

@@ -15,6 +15,8 @@
 
 namespace fh {
 
+constexpr size_t kFactoryDigestBytes = 32;
+
 enum class CalibrationStatus : uint8_t {
   kOk,
   kMalformed,      // not a CalibrationRecord (protobuf decoding failed)
@@ -35,6 +37,9 @@ struct Calibration {
   int32_t hand_length_q16;
   int32_t hand_breadth_q16;
   bool left;
+  // SHA-256 of the factory part (tables, handedness, alignment provenance):
+  // equal digests mean a write changes only the user-level part.
+  uint8_t factory_digest[kFactoryDigestBytes];
 };
 
 // record: the bytes, which must outlive the result (its tables point into them).

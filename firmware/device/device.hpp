@@ -3,15 +3,18 @@
 // owns the calibration store, a RAM copy of the active calibration record
 // (which the tunnel tables point into) and the pipeline built from it.
 // Calibration writes are staged in RAM chunk by chunk, checked whole (size,
-// CRC, parse_calibration with this device's glove id) and only then written
-// to the store (inactive slot, read-back, commit marker last), so a bad or
-// interrupted write never replaces the active calibration.
+// CRC, parse_calibration with this device's glove id, and the factory lock)
+// and only then written to the store (inactive slot, read-back, commit marker
+// last), so a bad or interrupted write never replaces the active calibration.
+// A repeated command (same id, same bytes: a host's retry) is answered from
+// the reply cache and not executed twice.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
 
 #include "device/calibration.hpp"
+#include "device/unlock.hpp"
 #include "fiberhand/v1/device.pb.h"
 #include "link/frame.hpp"
 #include "pipeline/pipeline.hpp"
@@ -22,18 +25,34 @@ namespace fh {
 constexpr size_t kMaxRecordBytes = 24 * 1024;
 constexpr size_t kMaxChunkBytes = 1024;
 
+// Link frame types (firmware/link/frame.hpp's type byte).
+constexpr uint8_t kFrameCommand = 1;
+constexpr uint8_t kFrameReply = 2;
+constexpr uint8_t kFramePose = 3;        // streamed PoseFrame
+constexpr uint8_t kFrameWavelengths = 4; // streamed DeviceWavelengthFrame
+constexpr uint8_t kFrameNak = 5;         // empty: the device dropped a damaged frame
+
 struct DeviceIdentity {
   const char* hardware_version;
   const char* firmware_version;
   const char* build_id;
   uint8_t glove_id[kGloveIdBytes];
   bool left;
+  const uint8_t* unlock_secret;  // kUnlockSecretBytes, or null: never unlockable
+  RandomFn random;               // the challenge's entropy
 };
 
 struct DeviceStats {
   uint32_t commands = 0;
   uint32_t commands_refused = 0;
+  uint32_t commands_repeated = 0;
+  uint32_t frames_streamed = 0;
+  uint32_t stream_frames_refused = 0;
 };
+
+// The wire frame (shifts from the unstrained wavelengths, valid bits) as the
+// pipeline takes it; false when a field is out of range (nothing is used).
+bool decode_wavelengths(const fiberhand_v1_DeviceWavelengthFrame& in, WavelengthFrame* out);
 
 class Device {
  public:
@@ -47,18 +66,31 @@ class Device {
   StoreStatus boot();
   // Handle one command; returns the encoded Reply's size (0: out below kLinkMaxPayload).
   size_t handle(const uint8_t* command, size_t n, uint8_t* out, size_t cap);
+  // A streamed DeviceWavelengthFrame (link frame type 4): its encoded
+  // PoseFrame for a type-3 frame, or 0 when not streaming, not calibrated or
+  // malformed (counted in stats()).
+  size_t stream_frame(const uint8_t* message, size_t n, uint8_t* out, size_t cap);
   // The transport's link counters, reported in DeviceCounters (may be null).
   void set_link_counters(const LinkCounters* link) { link_ = link; }
 
   bool calibrated() const { return pipeline_ != nullptr; }
+  bool streaming() const { return streaming_; }
   const DeviceStats& stats() const { return stats_; }
 
  private:
   bool load_active();
   void drop_pipeline();
+  void execute(const fiberhand_v1_Command& c, fiberhand_v1_Reply* r);
+  void info(fiberhand_v1_Reply* r) const;
+  void counters(fiberhand_v1_Reply* r) const;
+  void read_calibration(const fiberhand_v1_ReadCalibration& rc, fiberhand_v1_Reply* r) const;
+  void write_calibration(const fiberhand_v1_WriteCalibration& w, fiberhand_v1_Reply* r);
+  void commit(fiberhand_v1_Reply* r);
+  void solve(fiberhand_v1_PoseFrame* p);  // frame_ -> pose_ -> p
 
   CalibrationStore store_;
   DeviceIdentity identity_;
+  UnlockGate gate_;
   const LinkCounters* link_ = nullptr;
   uint8_t active_[kMaxRecordBytes];
   size_t active_n_ = 0;
@@ -67,11 +99,19 @@ class Device {
   size_t staging_received_ = 0;
   uint32_t staging_crc_ = 0;
   bool staging_open_ = false;
+  bool streaming_ = false;
   Calibration calibration_;
+  Calibration check_;  // a staged record's parse
   IkModel model_;
   alignas(Pipeline) unsigned char pipeline_storage_[sizeof(Pipeline)];
   Pipeline* pipeline_ = nullptr;
   DeviceStats stats_;
+  // The reply cache: the last command's id and CRC and its encoded reply.
+  uint32_t last_id_ = 0;
+  uint32_t last_crc_ = 0;
+  bool has_last_ = false;
+  uint8_t last_reply_[fiberhand_v1_Reply_size];
+  size_t last_n_ = 0;
   // Message buffers (2.8 KB and 1.2 KB): members, not stack.
   fiberhand_v1_Command command_;
   fiberhand_v1_Reply reply_;

@@ -16,7 +16,7 @@
 
 namespace fh {
 
-constexpr size_t kLinkMaxPayload = 4096;  // a Command with a whole wavelength frame: 2.8 KB
+constexpr size_t kLinkMaxPayload = 4096;  // a Command with a whole wavelength frame: ~1.2 KB
 constexpr size_t kLinkHeaderBytes = 5;  // sequence, type, length
 constexpr size_t kLinkCrcBytes = 4;
 constexpr size_t kLinkMaxFrame = kLinkHeaderBytes + kLinkMaxPayload + kLinkCrcBytes;

@@ -13,6 +13,7 @@
 
 #include "common/crc32.hpp"
 #include "device/device.hpp"
+#include "generated/fiber_constants.hpp"
 #include "tests/golden_io.hpp"
 
 namespace {
@@ -24,8 +25,21 @@ constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // 24 KiB: a record of ~18 KB
 using DeviceFlash = fh::RamFlash<2 * kSlot, kSector>;
 
+constexpr uint8_t kSecret[fh::kUnlockSecretBytes] = {
+    0x5e, 0x11, 0xa3, 0x07, 0x9c, 0x42, 0xd8, 0x6b, 0x2f, 0x90, 0x14, 0xe7, 0x3a, 0xc5, 0x58, 0x01,
+    0x7d, 0xb6, 0x29, 0xf4, 0x83, 0x0e, 0x61, 0x9a, 0xcc, 0x35, 0x72, 0x1b, 0xe0, 0x4f, 0x86, 0xd3};
+
+// Deterministic "entropy" for the tests: a counter through a mixer.
+void test_random(uint8_t* out, size_t n) {
+  static uint32_t state = 0x9E3779B9U;
+  for (size_t i = 0; i < n; ++i) {
+    state = state * 1664525U + 1013904223U;
+    out[i] = static_cast<uint8_t>(state >> 24);
+  }
+}
+
 fh::DeviceIdentity identity() {
-  fh::DeviceIdentity id{"FH-MCU rev A", "0.1.0", "test", {}, false};
+  fh::DeviceIdentity id{"FH-MCU rev A", "0.1.0", "test", {}, false, kSecret, test_random};
   const char glove[] = "FH-L1-0042";
   std::memcpy(id.glove_id, glove, sizeof glove - 1);
   return id;
@@ -64,6 +78,23 @@ fiberhand_v1_Command command(uint32_t id, pb_size_t which) {
   return c;
 }
 
+// The station's side of the unlock (the response from the device's own
+// unlock_response: tests/test_unlock.cpp holds that to RFC 4231's vectors).
+fiberhand_v1_ErrorCode unlock(Link* link, const uint8_t (&secret)[fh::kUnlockSecretBytes],
+                              const fh::DeviceIdentity& id = identity()) {
+  const fiberhand_v1_Reply& ch = link->send(command(20, fiberhand_v1_Command_get_challenge_tag));
+  if (ch.error != fiberhand_v1_ErrorCode_ERROR_NONE) return ch.error;
+  EXPECT_EQ(ch.kind.challenge.nonce.size, fh::kChallengeBytes);
+  uint8_t nonce[fh::kChallengeBytes];
+  std::memcpy(nonce, ch.kind.challenge.nonce.bytes, sizeof nonce);
+  fiberhand_v1_Command u = command(21, fiberhand_v1_Command_unlock_tag);
+  u.kind.unlock.response.size = fh::kDigestBytes;
+  uint8_t response[fh::kDigestBytes];
+  fh::unlock_response(secret, id.glove_id, nonce, response);
+  std::memcpy(u.kind.unlock.response.bytes, response, sizeof response);
+  return link->send(u).error;
+}
+
 // Write a record in 1 KiB chunks; returns the commit's reply error.
 fiberhand_v1_ErrorCode write_record(Link* link, const std::vector<uint8_t>& rec, uint32_t crc) {
   fiberhand_v1_Command c = command(10, fiberhand_v1_Command_write_calibration_tag);
@@ -84,6 +115,22 @@ fiberhand_v1_ErrorCode write_record(Link* link, const std::vector<uint8_t>& rec,
   return link->send(c).error;
 }
 
+// One frame of shape.bin's wavelengths (five digit records) as the wire sends it.
+void read_frame(const uint8_t** p, fiberhand_v1_DeviceWavelengthFrame* w) {
+  w->present = 0x1F;
+  w->shift_q8_count = 390;
+  w->valid_bits.size = 49;
+  for (int d = 0; d < fh::kDigits; ++d) {
+    get<uint8_t>(*p);
+    for (int i = 0; i < 78; ++i) w->shift_q8[78 * d + i] = get<int32_t>(*p) - fh::gen::kNominal[i % 26];
+    for (int i = 0; i < 78; ++i) {
+      const int at = 78 * d + i;
+      if (get<uint8_t>(*p) != 0) w->valid_bits.bytes[at / 8] |= static_cast<uint8_t>(1U << (at % 8));
+    }
+    *p += 8 * 26 * 3 + 26;
+  }
+}
+
 TEST(Device, InfoCalibrationWriteRebootAndReplay) {
   auto flash = std::make_unique<DeviceFlash>();
   auto device = std::make_unique<fh::Device>(flash.get(), kSlot, identity());
@@ -101,6 +148,7 @@ TEST(Device, InfoCalibrationWriteRebootAndReplay) {
   EXPECT_EQ(link->send(inject).error, fiberhand_v1_ErrorCode_ERROR_NO_CALIBRATION);
 
   const std::vector<uint8_t> rec = calibration_golden();
+  ASSERT_EQ(unlock(link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
   EXPECT_EQ(write_record(link.get(), rec, fh::crc32(rec.data(), rec.size())),
             fiberhand_v1_ErrorCode_ERROR_NONE);
   EXPECT_EQ(link->reply.kind.write.sequence, 1U);
@@ -131,15 +179,7 @@ TEST(Device, InfoCalibrationWriteRebootAndReplay) {
     fiberhand_v1_DeviceWavelengthFrame& w = inject.kind.inject;
     w = fiberhand_v1_DeviceWavelengthFrame{};
     w.t_ns = static_cast<int64_t>(f / fh::kDigits) * 16'666'667;
-    w.present = 0x1F;
-    w.wavelengths_q8_count = 390;
-    w.valid.size = 390;
-    for (int d = 0; d < fh::kDigits; ++d) {
-      get<uint8_t>(p);
-      for (int i = 0; i < 78; ++i) w.wavelengths_q8[78 * d + i] = get<int32_t>(p);
-      for (int i = 0; i < 78; ++i) w.valid.bytes[78 * d + i] = get<uint8_t>(p);
-      p += 8 * 26 * 3 + 26;
-    }
+    read_frame(&p, &w);
     const fiberhand_v1_Reply& r = link->send(inject);
     ASSERT_EQ(r.error, fiberhand_v1_ErrorCode_ERROR_NONE);
     ASSERT_EQ(r.which_kind, fiberhand_v1_Reply_pose_tag);
@@ -158,6 +198,7 @@ TEST(Device, BadCommandsAndBadCalibrationsAreRefusedAndChangeNothing) {
   auto link = std::make_unique<Link>();
   link->device = device.get();
   const std::vector<uint8_t> rec = calibration_golden();
+  ASSERT_EQ(unlock(link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
   ASSERT_EQ(write_record(link.get(), rec, fh::crc32(rec.data(), rec.size())),
             fiberhand_v1_ErrorCode_ERROR_NONE);
   // Garbage bytes are not a command.
@@ -181,6 +222,7 @@ TEST(Device, BadCommandsAndBadCalibrationsAreRefusedAndChangeNothing) {
   auto device2 = std::make_unique<fh::Device>(flash.get(), kSlot, other);
   EXPECT_EQ(device2->boot(), fh::StoreStatus::kEmpty);  // the record is the other glove's
   link->device = device2.get();
+  ASSERT_EQ(unlock(link.get(), kSecret, other), fiberhand_v1_ErrorCode_ERROR_NONE);
   EXPECT_EQ(write_record(link.get(), rec, fh::crc32(rec.data(), rec.size())),
             fiberhand_v1_ErrorCode_ERROR_FOREIGN_GLOVE);
   // The first device still boots with its record, sequence 1.
@@ -199,3 +241,189 @@ TEST(Device, BadCommandsAndBadCalibrationsAreRefusedAndChangeNothing) {
 }
 
 }  // namespace
+
+namespace {
+
+// Protobuf keeps the last of a repeated scalar field, so appending a field
+// to a record changes just that field (here: one varint or one message).
+std::vector<uint8_t> with_field(std::vector<uint8_t> rec, std::initializer_list<uint8_t> bytes) {
+  rec.insert(rec.end(), bytes);
+  return rec;
+}
+
+std::vector<uint8_t> varint(uint64_t v) {
+  std::vector<uint8_t> out;
+  do {
+    out.push_back(static_cast<uint8_t>((v & 0x7FU) | (v > 0x7FU ? 0x80U : 0U)));
+    v >>= 7;
+  } while (v != 0);
+  return out;
+}
+
+struct Bench {
+  std::unique_ptr<DeviceFlash> flash = std::make_unique<DeviceFlash>();
+  std::unique_ptr<fh::Device> device;
+  std::unique_ptr<Link> link = std::make_unique<Link>();
+  explicit Bench(const fh::DeviceIdentity& id = identity()) {
+    device = std::make_unique<fh::Device>(flash.get(), kSlot, id);
+    device->boot();
+    link->device = device.get();
+  }
+  uint32_t sequence() {
+    fiberhand_v1_Command rc = command(next_id++, fiberhand_v1_Command_read_calibration_tag);
+    rc.kind.read_calibration.length = 4;
+    return link->send(rc).kind.calibration.sequence;
+  }
+  uint32_t next_id = 100;
+};
+
+fiberhand_v1_ErrorCode write(Bench* b, const std::vector<uint8_t>& rec) {
+  return write_record(b->link.get(), rec, fh::crc32(rec.data(), rec.size()));
+}
+
+}  // namespace
+
+TEST(DeviceUnlock, FactoryDataNeedsTheStationUserDataDoesNot) {
+  Bench b;
+  const std::vector<uint8_t> rec = calibration_golden();
+  // A fresh device: the first calibration is factory data.
+  EXPECT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  EXPECT_FALSE(b.device->calibrated());
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+  ASSERT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_EQ(b.sequence(), 1U);
+
+  // User level (a new hand length) without an unlock: accepted.
+  std::vector<uint8_t> hand = varint(uint64_t{190} << 17);  // zigzag(190 mm Q15.16)
+  hand.insert(hand.begin(), 0x38);  // field 7, varint
+  std::vector<uint8_t> user = rec;
+  user.insert(user.end(), hand.begin(), hand.end());
+  EXPECT_EQ(write(&b, user), fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_EQ(b.sequence(), 2U);
+
+  // Factory level without an unlock: handedness, alignment provenance. Refused, record kept.
+  const std::vector<uint8_t> left = with_field(rec, {0x18, 0x02});
+  const std::vector<uint8_t> provenance = with_field(rec, {0x4A, 0x03, 0x2A, 0x01, 'x'});
+  EXPECT_EQ(write(&b, left), fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  EXPECT_EQ(write(&b, provenance), fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  EXPECT_EQ(b.sequence(), 2U);
+  // Unlocked, it goes through; the unlock is spent by that commit.
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_EQ(write(&b, provenance), fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_EQ(write(&b, left), fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  // A reset relocks too.
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+  b.link->send(command(30, fiberhand_v1_Command_reset_tag));
+  EXPECT_EQ(write(&b, left), fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  EXPECT_EQ(b.sequence(), 3U);
+}
+
+TEST(DeviceUnlock, WrongReplayedAndUnprovisionedUnlocksFail) {
+  Bench b;
+  uint8_t wrong[fh::kUnlockSecretBytes];
+  std::memcpy(wrong, kSecret, sizeof wrong);
+  wrong[31] ^= 0x80;
+  EXPECT_EQ(unlock(b.link.get(), wrong), fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);
+  // An answer without a challenge (a replay of an earlier exchange): refused.
+  fiberhand_v1_Command u = command(40, fiberhand_v1_Command_unlock_tag);
+  u.kind.unlock.response.size = fh::kDigestBytes;
+  EXPECT_EQ(b.link->send(u).error, fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);
+  EXPECT_NE(std::strstr(b.link->reply.message, "no challenge"), nullptr);
+  // Each challenge is fresh, so a sniffed response is worthless.
+  const fiberhand_v1_Reply& c1 = b.link->send(command(41, fiberhand_v1_Command_get_challenge_tag));
+  std::vector<uint8_t> n1(c1.kind.challenge.nonce.bytes, c1.kind.challenge.nonce.bytes + 32);
+  const fiberhand_v1_Reply& c2 = b.link->send(command(42, fiberhand_v1_Command_get_challenge_tag));
+  std::vector<uint8_t> n2(c2.kind.challenge.nonce.bytes, c2.kind.challenge.nonce.bytes + 32);
+  EXPECT_NE(n1, n2);
+  uint8_t old_answer[fh::kDigestBytes];
+  uint8_t nonce1[fh::kChallengeBytes];
+  std::memcpy(nonce1, n1.data(), sizeof nonce1);
+  fh::unlock_response(kSecret, identity().glove_id, nonce1, old_answer);
+  std::memcpy(u.kind.unlock.response.bytes, old_answer, sizeof old_answer);
+  u.id = 43;
+  EXPECT_EQ(b.link->send(u).error, fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);
+  // After kMaxUnlockFailures wrong answers, no more challenges until a restart.
+  for (int i = 0; i < 3; ++i) unlock(b.link.get(), wrong);
+  const fiberhand_v1_Reply& k = b.link->send(command(44, fiberhand_v1_Command_get_counters_tag));
+  EXPECT_EQ(k.kind.counters.unlock_failures, fh::kMaxUnlockFailures);
+  EXPECT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  // A device never provisioned with a secret cannot be unlocked at all.
+  fh::DeviceIdentity bare = identity();
+  bare.unlock_secret = nullptr;
+  Bench nb(bare);
+  EXPECT_EQ(unlock(nb.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);
+  EXPECT_NE(std::strstr(nb.link->reply.message, "no unlock secret"), nullptr);
+}
+
+TEST(Device, RetriesAreAnsweredOnceStreamingEqualsInjectAndBadFramesAreRefused) {
+  Bench a;
+  Bench s;
+  const std::vector<uint8_t> rec = calibration_golden();
+  for (Bench* b : {&a, &s}) {
+    ASSERT_EQ(unlock(b->link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+    ASSERT_EQ(write(b, rec), fiberhand_v1_ErrorCode_ERROR_NONE);
+  }
+  // A streamed frame before the stream is on: refused, no pose.
+  const std::vector<uint8_t> blob = read_golden("shape.bin");
+  const uint8_t* p = blob.data() + 6;
+  get<uint16_t>(p);
+  static fiberhand_v1_DeviceWavelengthFrame w;
+  static uint8_t msg[fh::kLinkMaxPayload];
+  static uint8_t pose[fh::kLinkMaxPayload];
+  const auto encode = [](const fiberhand_v1_DeviceWavelengthFrame& f) {
+    pb_ostream_t o = pb_ostream_from_buffer(msg, sizeof msg);
+    EXPECT_TRUE(pb_encode(&o, fiberhand_v1_DeviceWavelengthFrame_fields, &f));
+    return o.bytes_written;
+  };
+  w = fiberhand_v1_DeviceWavelengthFrame{};
+  read_frame(&p, &w);
+  EXPECT_EQ(s.device->stream_frame(msg, encode(w), pose, sizeof pose), 0U);
+  fiberhand_v1_Command on = command(50, fiberhand_v1_Command_stream_tag);
+  on.kind.stream.on = true;
+  ASSERT_EQ(s.link->send(on).error, fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_TRUE(s.device->streaming());
+
+  fiberhand_v1_Command inject = command(60, fiberhand_v1_Command_inject_tag);
+  for (int f = 0; f < 4; ++f) {
+    if (f > 0) {
+      w = fiberhand_v1_DeviceWavelengthFrame{};
+      read_frame(&p, &w);
+    }
+    w.t_ns = int64_t{f} * 16'666'667;
+    inject.id = static_cast<uint32_t>(60 + f);
+    inject.kind.inject = w;
+    const fiberhand_v1_Reply r1 = a.link->send(inject);
+    ASSERT_EQ(r1.error, fiberhand_v1_ErrorCode_ERROR_NONE);
+    // The same command again (a lost reply's retry): the same answer, not a second solve.
+    const fiberhand_v1_Reply r2 = a.link->send(inject);
+    const size_t streamed = s.device->stream_frame(msg, encode(w), pose, sizeof pose);
+    ASSERT_GT(streamed, 0U);
+    fiberhand_v1_PoseFrame ps = fiberhand_v1_PoseFrame_init_zero;
+    pb_istream_t in = pb_istream_from_buffer(pose, streamed);
+    ASSERT_TRUE(pb_decode(&in, fiberhand_v1_PoseFrame_fields, &ps));
+    for (int q = 0; q < 28; ++q) {
+      EXPECT_EQ(r2.kind.pose.theta[q], r1.kind.pose.theta[q]);
+      EXPECT_EQ(ps.theta[q], r1.kind.pose.theta[q]) << "frame " << f << " theta " << q;
+    }
+  }
+  const fiberhand_v1_Reply& k = a.link->send(command(70, fiberhand_v1_Command_get_counters_tag));
+  EXPECT_EQ(k.kind.counters.commands_repeated, 4U);
+  EXPECT_EQ(k.kind.counters.frames_solved, 4U);
+  EXPECT_EQ(s.device->stats().frames_streamed, 4U);
+
+  // Out-of-range fields: too few peaks, a shift beyond the wire's bound.
+  inject.id = 80;
+  inject.kind.inject.shift_q8_count = 389;
+  EXPECT_EQ(a.link->send(inject).error, fiberhand_v1_ErrorCode_ERROR_MALFORMED);
+  inject.id = 81;
+  inject.kind.inject.shift_q8_count = 390;
+  inject.kind.inject.shift_q8[7] = (1 << 28) + 1;
+  EXPECT_EQ(a.link->send(inject).error, fiberhand_v1_ErrorCode_ERROR_MALFORMED);
+  inject.id = 82;
+  inject.kind.inject.shift_q8[7] = 0;
+  inject.kind.inject.valid_bits.size = 48;
+  EXPECT_EQ(a.link->send(inject).error, fiberhand_v1_ErrorCode_ERROR_MALFORMED);
+  const uint8_t junk[5] = {0xFF, 0xFF, 0xFF, 0xFF, 0xFF};
+  EXPECT_EQ(s.device->stream_frame(junk, sizeof junk, pose, sizeof pose), 0U);
+  EXPECT_EQ(s.device->stats().stream_frames_refused, 2U);
+}

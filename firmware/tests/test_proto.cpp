@@ -54,8 +54,8 @@ TEST(DeviceProto, NanopbReencodesProtobufsBytesExactly) {
       m = fiberhand_v1_DeviceWavelengthFrame{};
       got = round_trip(fiberhand_v1_DeviceWavelengthFrame_fields, want.data(), n, &m);
       EXPECT_EQ(m.t_ns, -123456789012LL);
-      EXPECT_EQ(m.wavelengths_q8_count, 390);
-      EXPECT_EQ(m.valid.size, 390U);
+      EXPECT_EQ(m.shift_q8_count, 390);
+      EXPECT_EQ(m.valid_bits.size, 49U);
     } else if (kind == 3) {
       fiberhand_v1_PoseFrame m = fiberhand_v1_PoseFrame_init_zero;
       got = round_trip(fiberhand_v1_PoseFrame_fields, want.data(), n, &m);

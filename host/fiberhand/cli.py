@@ -8,9 +8,13 @@
     fiberhand demo     (the same options; --out default build/demo)
     fiberhand replay SESSION.mcap [--out POSES.npz] [--compare] [--placement self|nominal]
                      [--multiplier 3]
-    fiberhand device --port URL info | counters | reset | read-calib OUT.pb
+    fiberhand device --port URL | --usb VID:PID[:SERIAL]
+                     info | counters | reset | read-calib OUT.pb
                      | write-calib CALIB.pb [--no-verify] | verify CALIB.pb
                      | replay SESSION.mcap [--out POSES.npz]
+    fiberhand can-bridge --port URL [--session SESSION.mcap] [--interface I] [--channel C] ...
+    fiberhand can-monitor [--interface I] [--channel C] [--count N] [--output POSES.jsonl] ...
+                     (fiberhand/canbridge/commands.py)
 
 User errors (a bad glove file, bad values, an unwritable directory) print
 one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import zlib
 from collections.abc import Sequence
@@ -261,6 +266,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(f"  {d:<6} {v['rotation_deg']:5.2f} deg {v['displacement_mm']:5.2f} mm "
               f"(injected bias {v['injected_bias_deg']:.2f} deg {v['injected_bias_mm']:.2f} mm)"
               f": {verdict}")
+    dv = s["device"]
+    print(f"x86 device over the link: {dv['calibration_writes']} calibrations written "
+          f"({dv['factory_writes']} factory, unlocked), {dv['frames_replayed']} frames replayed, "
+          f"{dv['frames_identical_to_fh_replay']} bit-identical to fh_replay "
+          f"({1e3 * dv['replay_s_per_frame_over_link']:.1f} ms per frame round trip)")
     print()
     print(result.tables)
     print()
@@ -329,16 +339,57 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _save_poses(path: Path, poses: list[Any]) -> None:
+    try:
+        np.savez_compressed(
+            path, t_ns=np.array([p.t_ns for p in poses], dtype=np.int64),
+            solved=np.array([p.solved for p in poses], dtype=bool),
+            theta=np.array([list(p.theta) for p in poses], dtype=np.int32).reshape(-1, 28),
+            landmarks_q16=np.array([list(p.landmarks_q16) for p in poses],
+                                   dtype=np.int32).reshape(-1, 63),
+            status=np.array([list(p.status) for p in poses], dtype=np.uint8).reshape(-1, 5))
+    except OSError as exc:
+        raise UserError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    print(f"wrote {path}")
+
+
+def _link_report(dev: Any) -> str:
+    c, h = dev.link_counters, dev.counters_seen
+    damaged = c.oversized + c.cobs_errors + c.length_errors + c.crc_errors
+    return (f"link: {h.commands} commands, {h.retries} resent, {damaged} damaged frames "
+            f"dropped, {c.lost} frames lost")
+
+
+def _usb_link(selector: str | None) -> Any:
+    """``--usb``: the opened USB link (fiberhand.device.usb), or None for ``--port``."""
+    if selector is None:
+        return None
+    from fiberhand.device.usb import UsbError, UsbLink
+
+    try:
+        return UsbLink(selector)
+    except (UsbError, ValueError) as exc:
+        raise UserError(f"device: {exc}") from exc
+
+
 def _cmd_device(args: argparse.Namespace) -> int:
     from fiberhand.device.client import DeviceClient, DeviceError, session_frames
+    from fiberhand.device.unlock import read_key
 
     def progress(done: int, total: int) -> None:
         if not args.quiet:
             print(f"\r{args.action}: {done}/{total} bytes ({100 * done // max(total, 1)} %)",
                   end="" if done < total else "\n", file=sys.stderr)
 
+    def session_file() -> Any:
+        from fiberhand.recording import read_session
+
+        if not args.file.is_file():
+            raise UserError(f"{args.file} does not exist")
+        return session_frames(read_session(args.file))
+
     try:
-        with DeviceClient(args.port, timeout_s=args.timeout) as dev:
+        with DeviceClient(args.port, timeout_s=args.timeout, link=_usb_link(args.usb)) as dev:
             if args.action == "info":
                 i = dev.info()
                 print(f"glove {i.glove_id.rstrip(bytes(1)).decode(errors='replace')} "
@@ -362,33 +413,43 @@ def _cmd_device(args: argparse.Namespace) -> int:
                     raise UserError(f"{args.file} does not exist")
                 record = args.file.read_bytes()
                 if args.action == "write-calib":
-                    seq = dev.write_calibration(record, progress)
+                    key = read_key(args.station_key) if args.station_key else None
+                    try:
+                        seq = dev.write_calibration(record, progress, station_key=key)
+                    except DeviceError as exc:
+                        if exc.code == "ERROR_LOCKED" and key is None:
+                            raise UserError(f"device: {exc}; this record changes the factory "
+                                            "calibration: pass --station-key") from exc
+                        raise
                     print(f"calibration written ({len(record)} bytes), sequence {seq}")
                 if args.action == "verify" or not args.no_verify:
                     if dev.read_calibration() != record:
                         raise UserError("verification failed: the device holds other bytes")
                     print("verified: the device's calibration equals the file")
             elif args.action == "replay":
-                from fiberhand.recording import read_session
-
-                if not args.file.is_file():
-                    raise UserError(f"{args.file} does not exist")
-                frames = session_frames(read_session(args.file))
+                frames = session_file()
                 poses = []
                 for k, f in enumerate(frames):
                     poses.append(dev.inject(f))
                     if not args.quiet and (k + 1) % 300 == 0:
                         print(f"replay: {k + 1}/{len(frames)} frames", file=sys.stderr)
                 solved = sum(p.solved for p in poses)
-                print(f"replayed {len(poses)} frames through the device, {solved} solved")
+                print(f"replayed {len(poses)} frames through the device, {solved} solved; "
+                      + _link_report(dev))
                 if args.out is not None:
-                    np.savez_compressed(
-                        args.out, t_ns=np.array([p.t_ns for p in poses]),
-                        solved=np.array([p.solved for p in poses]),
-                        theta=np.array([list(p.theta) for p in poses]),
-                        landmarks_q16=np.array([list(p.landmarks_q16) for p in poses]),
-                        status=np.array([list(p.status) for p in poses]))
-                    print(f"wrote {args.out}")
+                    _save_poses(args.out, poses)
+            elif args.action == "stream":
+                frames = session_file() if args.file is not None else None
+                poses = []
+                for pose in dev.stream(frames, idle_s=None if frames else args.seconds):
+                    poses.append(pose)
+                    if not args.quiet and len(poses) % 300 == 0:
+                        print(f"stream: {len(poses)} poses", file=sys.stderr)
+                h = dev.counters_seen
+                sent = f" of {h.stream_sent} frames sent" if frames else ""
+                print(f"streamed {len(poses)} poses{sent}; " + _link_report(dev))
+                if args.out is not None:
+                    _save_poses(args.out, poses)
     except DeviceError as exc:
         raise UserError(f"device: {exc}") from exc
     return 0
@@ -477,8 +538,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("device", help="talk to a glove's device over the link (or the x86 "
                                       "fiberhand-fw-sim)")
-    v.add_argument("--port", required=True,
-                   help="serial device path or socket://host:port (pyserial URL)")
+    where = v.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", help="serial device path or socket://host:port (pyserial URL)")
+    where.add_argument("--usb", metavar="VID:PID[:SERIAL]",
+                       help="the USB device (libusb), e.g. 1209:0001 or 1209:0001:FH-L1-0007")
     v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply (5)")
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     vs = v.add_subparsers(dest="action", required=True, metavar="ACTION")
@@ -490,12 +553,26 @@ def build_parser() -> argparse.ArgumentParser:
     a = vs.add_parser("write-calib", help="write a calibration record (verified by default)")
     a.add_argument("file", type=Path, metavar="CALIB.pb")
     a.add_argument("--no-verify", action="store_true", help="skip the read-back")
+    a.add_argument("--station-key", type=Path, default=os.environ.get("FIBERHAND_STATION_KEY"),
+                   metavar="KEY", help="the station's key file (64 hex digits; default "
+                   "$FIBERHAND_STATION_KEY): unlocks the factory calibration for this write")
     a = vs.add_parser("verify", help="compare the device's calibration with a file")
     a.add_argument("file", type=Path, metavar="CALIB.pb")
-    a = vs.add_parser("replay", help="run a recording's frames through the device")
+    a = vs.add_parser("replay", help="run a recording's frames through the device, one "
+                                     "command each (resent when lost: every frame answered)")
     a.add_argument("file", type=Path, metavar="SESSION.mcap")
     a.add_argument("--out", type=Path, default=None, metavar="POSES.npz")
+    a = vs.add_parser("stream", help="stream poses: the device's own frames, or a recording's "
+                                     "sent as the interrogator would (not resent when lost)")
+    a.add_argument("--session", dest="file", type=Path, default=None, metavar="SESSION.mcap")
+    a.add_argument("--seconds", type=float, default=10.0,
+                   help="without --session: stop after this long without a pose (10)")
+    a.add_argument("--out", type=Path, default=None, metavar="POSES.npz")
     v.set_defaults(func=_cmd_device)
+
+    from fiberhand.canbridge.commands import add_commands as add_can_commands
+
+    add_can_commands(sub)
     return parser
 
 

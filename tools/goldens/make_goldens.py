@@ -285,10 +285,10 @@ def proto_records() -> tuple[bytes, list[bytes]]:
     info = pb.DeviceInfo(hardware_version="FH-MCU rev A", firmware_version="0.1.0",
                          glove_id=bytes(range(16)), handedness=pb.HANDEDNESS_RIGHT,
                          build_id=PROTO_BUILD_ID, calibration_schema=1, link_max_payload=2048)
-    wl = rng.integers(380_000_000, 410_000_000, 390).tolist()
-    valid = bytes(int(v) for v in rng.integers(0, 2, 390))
-    frame = pb.DeviceWavelengthFrame(t_ns=PROTO_T_NS, present=0b10111, wavelengths_q8=wl,
-                                     valid=valid)
+    shifts = rng.integers(-(1 << 22), 1 << 22, 390).tolist()
+    valid_bits = rng.integers(0, 256, 49, dtype=np.uint8).tobytes()
+    frame = pb.DeviceWavelengthFrame(t_ns=PROTO_T_NS, present=0b10111, shift_q8=shifts,
+                                     valid_bits=valid_bits)
     pose = pb.PoseFrame(t_ns=PROTO_T_NS, solved=True, converged=False, iterations=10,
                         status=[0, 1, 2, 3, 4], detail=[0, 0, 2, 5, 0],
                         start_index=[12, -1, 300, 0, 451],

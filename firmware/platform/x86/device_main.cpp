@@ -3,8 +3,11 @@
 // a real byte stream.
 //
 //   fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left]
-//                    [--power-cut-after N]
+//                    [--secret-file FILE] [--power-cut-after N]
 //
+// --secret-file FILE: the device's unlock secret (64 hex digits), as the
+// factory provisions it; without it the factory calibration cannot be
+// replaced (firmware/device/README.md, "Factory unlock").
 // --power-cut-after N: the process ends (exit code 3) after N more byte
 // operations on the flash, as a power cut would (tests of the store).
 //
@@ -12,11 +15,12 @@
 // it accepts connections (one client at a time). FILE is the calibration
 // flash (created erased when missing), so a calibration written survives a
 // restart and a process killed mid-write leaves what a power cut would.
-// Link frames (firmware/link/frame.hpp) of type 1 are Commands; each gets one
-// frame of type 2, the Reply.
+// The link itself (frames, commands, streamed frames, NAKs) is
+// device/link_server.hpp, shared with the MPS2 board's UART main.
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
+#include <sys/random.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -25,19 +29,18 @@
 #include <cstring>
 
 #include "device/device.hpp"
+#include "device/link_server.hpp"
 #include "platform/x86/file_flash.hpp"
 
 namespace {
 
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // 24 KiB per calibration slot
-constexpr uint8_t kTypeCommand = 1;
-constexpr uint8_t kTypeReply = 2;
 
 int usage() {
   std::fprintf(stderr,
                "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left] "
-               "[--power-cut-after N]\n");
+               "[--secret-file FILE] [--power-cut-after N]\n");
   return 2;
 }
 
@@ -51,17 +54,52 @@ bool send_all(int fd, const uint8_t* data, size_t n) {
   return true;
 }
 
-// Static: the device with its buffers and pipeline is ~100 KB, as on the MCU.
-fh::FrameReader g_reader;
-uint8_t g_reply[fh::kLinkMaxPayload];
-uint8_t g_wire[fh::kLinkMaxEncoded];
+void fill_random(uint8_t* out, size_t n) {
+  while (n > 0) {
+    const ssize_t k = getrandom(out, n, 0);
+    if (k <= 0) std::abort();  // no entropy: never hand out a guessable challenge
+    out += k;
+    n -= static_cast<size_t>(k);
+  }
+}
+
+int hex_digit(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+// 64 hex digits (surrounding whitespace allowed).
+bool read_secret(const char* path, uint8_t (&secret)[fh::kUnlockSecretBytes]) {
+  std::FILE* f = std::fopen(path, "r");
+  if (f == nullptr) return false;
+  char text[160] = {};
+  const size_t n = std::fread(text, 1, sizeof text - 1, f);
+  std::fclose(f);
+  size_t got = 0;
+  int high = -1;
+  for (size_t i = 0; i < n; ++i) {
+    if (text[i] == ' ' || text[i] == '\n' || text[i] == '\r' || text[i] == '\t') continue;
+    const int v = hex_digit(text[i]);
+    if (v < 0 || got == fh::kUnlockSecretBytes) return false;
+    if (high < 0) {
+      high = v;
+    } else {
+      secret[got++] = static_cast<uint8_t>(high << 4 | v);
+      high = -1;
+    }
+  }
+  return got == fh::kUnlockSecretBytes && high < 0;
+}
 
 }  // namespace
 
 int main(int argc, char** argv) {
   const char* listen_at = nullptr;
   const char* flash_path = nullptr;
-  fh::DeviceIdentity id{"FH-MCU x86 sim", "0.1.0", "x86-sim", {}, false};
+  fh::DeviceIdentity id{"FH-MCU x86 sim", "0.1.0", "x86-sim", {}, false, nullptr, fill_random};
+  static uint8_t secret[fh::kUnlockSecretBytes];
   const char* glove = "FH-L1-0001";
   long long cut_after = -1;
   for (int i = 1; i < argc; ++i) {
@@ -71,6 +109,12 @@ int main(int argc, char** argv) {
       flash_path = argv[++i];
     } else if (std::strcmp(argv[i], "--glove-id") == 0 && i + 1 < argc) {
       glove = argv[++i];
+    } else if (std::strcmp(argv[i], "--secret-file") == 0 && i + 1 < argc) {
+      if (!read_secret(argv[++i], secret)) {
+        std::fprintf(stderr, "fiberhand-fw-sim: %s does not hold a 64-hex-digit secret\n", argv[i]);
+        return 2;
+      }
+      id.unlock_secret = secret;
     } else if (std::strcmp(argv[i], "--left") == 0) {
       id.left = true;
     } else if (std::strcmp(argv[i], "--power-cut-after") == 0 && i + 1 < argc) {
@@ -103,7 +147,8 @@ int main(int argc, char** argv) {
   if (cut_after >= 0) flash.die_after(static_cast<size_t>(cut_after));
   std::fprintf(stderr, "fiberhand-fw-sim: calibration %s\n",
                boot == fh::StoreStatus::kOk ? "loaded" : fh::to_string(boot));
-  device.set_link_counters(&g_reader.counters());
+  // Static: the device with its buffers and pipeline is ~100 KB, as on the MCU.
+  static fh::LinkServer link(&device);
 
   const int server = socket(AF_INET, SOCK_STREAM, 0);
   const int one = 1;
@@ -120,7 +165,6 @@ int main(int argc, char** argv) {
   getsockname(server, reinterpret_cast<sockaddr*>(&addr), &len);
   std::printf("listening on %s:%d\n", host, ntohs(addr.sin_port));
   std::fflush(stdout);
-  uint16_t sequence = 0;
   for (;;) {
     const int client = accept(server, nullptr, nullptr);
     if (client < 0) continue;
@@ -131,12 +175,8 @@ int main(int argc, char** argv) {
       if (n <= 0) break;
       bool ok = true;
       for (ssize_t i = 0; i < n && ok; ++i) {
-        if (!g_reader.push(buf[i])) continue;
-        const fh::Frame& f = g_reader.frame();
-        if (f.type != kTypeCommand) continue;  // counted as received, not answered
-        const size_t r = device.handle(f.payload, f.length, g_reply, sizeof g_reply);
-        const size_t w = fh::encode_frame(sequence++, kTypeReply, g_reply, r, g_wire, sizeof g_wire);
-        ok = send_all(client, g_wire, w);
+        const size_t w = link.push(buf[i]);
+        if (w > 0) ok = send_all(client, link.wire(), w);
       }
       if (!ok) break;
     }

@@ -15,7 +15,11 @@
    firmware (`replay_session`, ``fh_replay``) with the same tables, hand
    and placement, scored the same way and compared with the reference
    frame by frame (`fiberhand.firmware.fidelity`).
-5. Tables I and II (base, aligned, firmware), ``summary.json`` and the plots.
+5. The device (`fiberhand.demo.device_link`): the calibration written to
+   the x86 device process with ``fiberhand device write-calib`` and every
+   recording replayed through it over the link, held bit for bit against
+   ``fh_replay``.
+6. Tables I and II (base, aligned, firmware), ``summary.json`` and the plots.
 
 Only the recordings cross between stages: the glove side reads wavelength
 frames, the evaluation reads mocap frames; the simulator's truth is used
@@ -38,6 +42,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from fiberhand.alignment import AlignmentFrame, TunnelAlignment, estimate_tunnel_alignment
+from fiberhand.demo.device_link import DeviceDon, run_device_stage
+from fiberhand.device.calibration import Provenance
 from fiberhand.evaluation import (
     EvaluationTable,
     SessionReference,
@@ -90,6 +96,7 @@ class _FirmwareRun:
     not_converged: int
     seconds: float
     frames: int
+    theta: FloatArray  # (G, 28), for the device stage's bit-for-bit check
 
 
 @dataclass(frozen=True)
@@ -173,7 +180,28 @@ def _firmware_run(session: Any, tables: Mapping[str, TunnelTable], shape: Any,
     return _FirmwareRun(scores, compare_frames(reg, posed, fw, multiplier),
                         int(np.count_nonzero(ref_solved != fw.solved)),
                         int(np.count_nonzero(fw.solved & ~fw.converged)), fw.seconds,
-                        int(fw.t_ns.size))
+                        int(fw.t_ns.size), fw.theta)
+
+
+def _device_dons(sessions: Path, passes: Sequence[_SessionPass]) -> list[DeviceDon]:
+    dons = []
+    for sp in passes:
+        recs = [r for r in sp.recordings if r.firmware is not None]
+        if recs:
+            dons.append(DeviceDon(f"S{recs[0].subject:02d}_session{recs[0].session}",
+                                  [sessions / f"{r.stem}.mcap" for r in recs], sp.placement,
+                                  [r.firmware.theta for r in recs if r.firmware is not None]))
+    return dons
+
+
+def _provenance(cfg: DemoConfig, alignment: Mapping[str, Any],
+                accepted: Mapping[str, bool]) -> Provenance:
+    applied = [v for d, v in alignment["per_digit"].items() if accepted.get(d)]
+    return Provenance(
+        source="S{:02d}_session{}_range_of_motion.mcap".format(*cfg.alignment_session),
+        rotation_deg=max((v["rotation_deg"] for v in applied), default=0.0),
+        translation_mm=max((v["displacement_mm"] for v in applied), default=0.0),
+        unix_time_s=int(time.time()), station_id="demo")
 
 
 def _fidelity_summary(passes: Sequence[_SessionPass]) -> dict[str, Any]:
@@ -368,8 +396,12 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
                     progress("reference and firmware, aligned tunnels"), firmware=True)
     passes = {"base": base, "aligned": aligned}
     table = _table(passes)
+    alignment_summary = _alignment_summary(g, alignment, glove_instance(
+        g, int(manifest["glove"]["glove_seed"]), cfg.dataset.model).tunnel_bias)
+    device = run_device_stage(out, _device_dons(sessions, aligned), aligned_tables,
+                              _provenance(cfg, alignment_summary, accepted),
+                              progress("device: calibrate and replay over the link"))
 
-    instance = glove_instance(g, int(manifest["glove"]["glove_seed"]), cfg.dataset.model)
     summary: dict[str, Any] = {
         "dataset": {
             "description": "simulated: ANSUR II subjects wearing one simulated glove, the "
@@ -404,8 +436,9 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
             "limits": {"rotation_deg": cfg.alignment_limits[0],
                        "displacement_mm": cfg.alignment_limits[1]},
             "applied": accepted,
-            **_alignment_summary(g, alignment, instance.tunnel_bias),
+            **alignment_summary,
         },
+        "device": device,
         "self_calibration": _self_calibration_summary(g, cfg.dataset.model, manifest, base),
         "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings}
                        for c, res in passes.items()},

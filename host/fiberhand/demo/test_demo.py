@@ -50,6 +50,15 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     assert set(fid) >= {"fingertip_diff_mm_p99", "fingertip_diff_mm_max",
                         "registration_index_agreement"}
     assert fid["frames_compared"] > 0 and 0.0 <= fid["registration_index_agreement"] <= 1.0
+    # Two dons: one factory write, one user-level rewrite; every frame over the link
+    # equals fh_replay's.
+    dv = summary["device"]
+    assert dv["calibration_writes"] == 2 and dv["factory_writes"] == 1
+    assert dv["frames_replayed"] == ds["glove_frames"] == dv["frames_identical_to_fh_replay"]
+    assert dv["device_counters"]["frames_solved"] > 0
+    assert dv["device_counters"]["commands_refused"] == 0
+    log = Path(dv["log"]).read_text()
+    assert log.count("write-calib") == 2 and log.count("--station-key") == 1
 
 
 def test_tables_plots_and_recordings_are_written(tiny) -> None:

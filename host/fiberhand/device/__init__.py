@@ -2,7 +2,11 @@
 
 `framing`: frames on the link's byte stream (COBS, CRC-32, sequence numbers),
 the layout of firmware/link/frame.hpp. `calibration`: the calibration record
-the device stores (proto CalibrationRecord).
+the device stores (proto CalibrationRecord). `client`: `DeviceClient`, the
+commands with retries (at most once, by the device's reply cache) and
+streaming. `unlock`: the station's side of the factory unlock (station key ->
+per-device secret -> HMAC answer to the device's challenge;
+firmware/README.md "Factory unlock").
 """
 
 from fiberhand.device.calibration import Provenance, calibration_record, glove_id_bytes

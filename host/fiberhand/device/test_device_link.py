@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import socket
 import subprocess
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -11,10 +13,17 @@ import pytest
 
 from fiberhand.device import calibration_record
 from fiberhand.device.client import DeviceClient, DeviceError, session_frames
-from fiberhand.firmware import replay_session
-from fiberhand.firmware.replay import firmware_binary
+from fiberhand.device.unlock import device_secret
+from fiberhand.firmware.replay import (
+    FRAME_DTYPE,
+    decode_poses,
+    encode_frames,
+    encode_stream,
+    firmware_binary,
+)
 from fiberhand.glove import load_glove
 from fiberhand.handmodel import scale_hand
+from fiberhand.recording import Session
 from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
 from fiberhand.registration import build_tunnel_tables
 from fiberhand.simulator._synthetic import short_session
@@ -23,17 +32,24 @@ from fiberhand.simulator.sensor import ErrorModel
 GLOVE = load_glove()
 TABLES = build_tunnel_tables(GLOVE, 3)
 GLOVE_ID = "FH-L1-0007"
+STATION_KEY = bytes(range(7, 39))
 
 
 class DeviceProcess:
-    def __init__(self, flash: Path, glove_id: str = GLOVE_ID) -> None:
+    """fiberhand-fw-sim provisioned with its secret (derived from STATION_KEY)."""
+
+    def __init__(self, flash: Path, glove_id: str = GLOVE_ID, *extra: str) -> None:
+        secret = flash.with_suffix(".secret")
+        secret.write_text(device_secret(STATION_KEY, glove_id.encode()).hex() + "\n")
         self.proc = subprocess.Popen(
-            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", glove_id],
+            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash",
+             str(flash), "--glove-id", glove_id, "--secret-file", str(secret), *extra],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert self.proc.stdout is not None
         line = self.proc.stdout.readline()
         assert line.startswith("listening on "), line
-        self.url = "socket://" + line.split()[-1]
+        self.address = line.split()[-1]
+        self.url = "socket://" + self.address
 
     def stop(self) -> None:
         self.proc.kill()
@@ -47,19 +63,42 @@ def device(tmp_path: Path) -> Iterator[DeviceProcess]:
     d.stop()
 
 
-def test_info_calibration_restart_and_replay(tmp_path: Path, device: DeviceProcess) -> None:
-    _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 1.0, 21)
+def record_for(session: Session, glove_id: str = GLOVE_ID) -> bytes:
+    meta = session.metadata
+    return calibration_record(glove_id, TABLES, scale_hand(meta.hand_length_mm,
+                                                           meta.hand_breadth_mm),
+                              GLOVE.hub.placement, meta.hand_length_mm, meta.hand_breadth_mm)
+
+
+def firmware_theta(session: Session, frames: np.ndarray | None = None) -> np.ndarray:
+    """fh_replay's raw theta for the session's frames (or the subsequence ``frames``)."""
     meta = session.metadata
     shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
-    record = calibration_record(GLOVE_ID, TABLES, shape, GLOVE.hub.placement,
-                                meta.hand_length_mm, meta.hand_breadth_mm)
+    body = encode_frames(session)
+    head = encode_stream(session, TABLES, shape, GLOVE.hub.placement)[: -len(body)]
+    records = np.frombuffer(body, dtype=FRAME_DTYPE)
+    if frames is not None:
+        records = records[frames]
+    proc = subprocess.run([str(firmware_binary("fh_replay"))], input=head + records.tobytes(),
+                          capture_output=True, check=True)
+    return decode_poses(proc.stdout)["theta"].astype(np.int64)
+
+
+def theta_of(poses: list[pb.PoseFrame]) -> np.ndarray:
+    return np.array([list(p.theta) for p in poses], dtype=np.int64)
+
+
+def test_info_calibration_restart_and_replay(tmp_path: Path, device: DeviceProcess) -> None:
+    _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 1.0, 21)
+    record = record_for(session)
     with DeviceClient(device.url) as client:
         info = client.info()
         assert info.glove_id.rstrip(b"\x00") == GLOVE_ID.encode()
         with pytest.raises(DeviceError, match="no calibration"):
             client.read_calibration()
         seen: list[int] = []
-        assert client.write_calibration(record, lambda n, total: seen.append(n)) == 1
+        assert client.write_calibration(record, lambda n, total: seen.append(n),
+                                        station_key=STATION_KEY) == 1
         assert seen[-1] == len(record)
         assert client.read_calibration() == record
     # A restarted device keeps the calibration (the flash file).
@@ -70,32 +109,128 @@ def test_info_calibration_restart_and_replay(tmp_path: Path, device: DeviceProce
             assert client.read_calibration() == record
             poses = [client.inject(f) for f in session_frames(session)]
             counters = client.counters()
+            # Streaming the same frames (type-4 frames, pipelined) gives the same poses.
+            client.reset()
+            streamed = list(client.stream(session_frames(session)))
     finally:
         again.stop()
     # The device's poses are the x86 firmware's (fh_replay) for the same inputs, bit for bit.
-    fw = replay_session(session, TABLES, shape, GLOVE.hub.placement)
-    theta = np.array([list(p.theta) for p in poses], dtype=np.int64)
-    assert len(poses) == fw.t_ns.size == counters.frames_solved
-    np.testing.assert_array_equal(theta[:, 6:] / 2.0**28, fw.theta[:, 6:])
-    np.testing.assert_array_equal(theta[:, 3:6] / 2.0**16, fw.theta[:, 3:6])
+    want = firmware_theta(session)
+    assert len(poses) == len(want) == counters.frames_solved
+    np.testing.assert_array_equal(theta_of(poses), want)
+    np.testing.assert_array_equal(theta_of(streamed), want)
 
 
-def test_refusals_come_back_in_words(tmp_path: Path, device: DeviceProcess) -> None:
+def test_factory_lock_and_refusals_come_back_in_words(tmp_path: Path,
+                                                      device: DeviceProcess) -> None:
+    _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 0.25, 21)
+    record = record_for(session)
     with DeviceClient(device.url) as client:
+        with pytest.raises(DeviceError, match="write-protected.*ERROR_LOCKED"):
+            client.write_calibration(record)
+        with pytest.raises(DeviceError, match="wrong station key.*ERROR_UNLOCK_FAILED"):
+            client.write_calibration(record, station_key=bytes(32))
         other = calibration_record("FH-L1-9999", TABLES, scale_hand(190.0), GLOVE.hub.placement,
                                    190.0, 85.0)
         with pytest.raises(DeviceError, match="another glove.*ERROR_FOREIGN_GLOVE"):
-            client.write_calibration(other)
+            client.write_calibration(other, station_key=STATION_KEY)
         with pytest.raises(DeviceError, match="ERROR_NO_CALIBRATION"):
-            client.inject(session_frames_stub())
+            client.inject(session_frames(session)[0])
+        assert client.write_calibration(record, station_key=STATION_KEY) == 1
+        # The user-level part (the wearer's hand) needs no unlock; the factory part does.
+        user = calibration_record(GLOVE_ID, TABLES, scale_hand(201.0, 88.0), GLOVE.hub.placement,
+                                  201.0, 88.0)
+        assert client.write_calibration(user) == 2
+        factory = calibration_record(GLOVE_ID, build_tunnel_tables(GLOVE, 2),
+                                     scale_hand(201.0, 88.0), GLOVE.hub.placement, 201.0, 88.0)
+        with pytest.raises(DeviceError, match="ERROR_LOCKED"):
+            client.write_calibration(factory)
+        assert client.read_calibration() == user
+        bad = pb.DeviceWavelengthFrame(t_ns=0, present=31, shift_q8=[0] * 389,
+                                       valid_bits=bytes(49))
+        with pytest.raises(DeviceError, match="5 x 3 x 26 peaks.*ERROR_MALFORMED"):
+            client.inject(bad)
+        assert client.counters().unlock_failures == 1
     with pytest.raises(DeviceError, match="cannot open"):
         DeviceClient("socket://127.0.0.1:1", timeout_s=0.5)
 
 
-def session_frames_stub() -> pb.DeviceWavelengthFrame:
+class NoisyLink:
+    """A TCP relay between host and device that damages bytes at ``rate``, half of them
+    dropped and half with a bit flipped (host to device only when not ``both_ways``)."""
 
-    return pb.DeviceWavelengthFrame(t_ns=0, present=31, wavelengths_q8=[0] * 390,
-                                    valid=bytes(390))
+    def __init__(self, device_address: str, rate: float, seed: int, both_ways: bool = True) -> None:
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.url = f"socket://127.0.0.1:{self.server.getsockname()[1]}"
+        self.target = device_address
+        self.rate = rate
+        self.both_ways = both_ways
+        self.rng = np.random.default_rng(seed)
+        self.dropped = self.flipped = 0
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        host, port = self.target.split(":")
+        a, _ = self.server.accept()
+        b = socket.create_connection((host, int(port)))
+        for src, dst, noisy in ((a, b, True), (b, a, self.both_ways)):
+            threading.Thread(target=self._pump, args=(src, dst, noisy), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, noisy: bool) -> None:
+        try:
+            self._relay(src, dst, noisy)
+        except OSError:
+            pass  # one side went away: the test is over
+        finally:
+            try:
+                dst.shutdown(socket.SHUT_WR)  # the FIN goes on, so the device frees its port
+            except OSError:
+                pass
+
+    def _relay(self, src: socket.socket, dst: socket.socket, noisy: bool) -> None:
+        while data := src.recv(65536):
+            buf = np.frombuffer(data, dtype=np.uint8).copy()
+            u = self.rng.random(buf.size) if noisy else np.ones(buf.size)
+            drop = u < self.rate / 2
+            flip = (u >= self.rate / 2) & (u < self.rate)
+            buf[flip] ^= (1 << self.rng.integers(0, 8, int(flip.sum()))).astype(np.uint8)
+            self.dropped += int(drop.sum())
+            self.flipped += int(flip.sum())
+            dst.sendall(buf[~drop].tobytes())
+
+
+def test_a_noisy_link_never_yields_a_corrupted_pose(tmp_path: Path,
+                                                    device: DeviceProcess) -> None:
+    """Bytes dropped or flipped at 1e-3 each way: every frame of a replay still comes
+    back, bit for bit the firmware's. A stream (nothing resent) loses frames, counted,
+    and every pose it yields is the firmware's for the frames the device got."""
+    _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 10.0, 23)
+    with DeviceClient(device.url) as client:
+        client.write_calibration(record_for(session), station_key=STATION_KEY)
+    frames = session_frames(session)
+    noisy = NoisyLink(device.address, 1e-3, seed=5)
+    with DeviceClient(noisy.url, timeout_s=10.0, retry_after_s=0.1) as client:
+        client.reset()
+        poses = [client.inject(f) for f in frames]
+        counters = client.counters()
+        seen = client.counters_seen
+        damaged = client.link_counters.crc_errors + client.link_counters.length_errors
+    assert len(poses) == len(frames) > 500
+    np.testing.assert_array_equal(theta_of(poses), firmware_theta(session))
+    assert noisy.dropped > 100 and noisy.flipped > 100
+    assert seen.retries > 0 and damaged > 0
+    assert counters.link_crc_errors + counters.link_length_errors + counters.link_cobs_errors > 0
+    assert counters.commands_repeated > 0  # lost replies answered from the cache
+
+    upstream = NoisyLink(device.address, 1e-3, seed=6, both_ways=False)
+    with DeviceClient(upstream.url, timeout_s=10.0, retry_after_s=0.1) as client:
+        client.reset()
+        streamed = list(client.stream(frames))
+        assert client.counters_seen.stream_sent == len(frames)
+    index = {int(f.t_ns): k for k, f in enumerate(frames)}
+    got = np.array([index[int(p.t_ns)] for p in streamed])
+    assert np.all(np.diff(got) > 0) and 0 < len(got) < len(frames)
+    np.testing.assert_array_equal(theta_of(streamed), firmware_theta(session, got))
 
 
 def test_cli_device_commands(tmp_path: Path, device: DeviceProcess,
@@ -105,17 +240,32 @@ def test_cli_device_commands(tmp_path: Path, device: DeviceProcess,
     calib = tmp_path / "calib.pb"
     calib.write_bytes(calibration_record(GLOVE_ID, TABLES, scale_hand(190.0), GLOVE.hub.placement,
                                          190.0, 85.0))
-    assert main(["device", "--port", device.url, "info"]) == 0
+    key = tmp_path / "station.key"
+    key.write_text(STATION_KEY.hex())
+    port = ["device", "--port", device.url]
+    assert main([*port, "info"]) == 0
     assert f"glove {GLOVE_ID} (right)" in capsys.readouterr().out
-    assert main(["device", "--port", device.url, "--quiet", "write-calib", str(calib)]) == 0
+    assert main([*port, "--quiet", "write-calib", str(calib)]) == 2
+    assert "pass --station-key" in capsys.readouterr().err
+    assert main([*port, "--quiet", "write-calib", str(calib), "--station-key", str(key)]) == 0
     out = capsys.readouterr().out
     assert "sequence 1" in out and "verified" in out
-    assert main(["device", "--port", device.url, "read-calib", str(tmp_path / "back.pb")]) == 0
+    assert main([*port, "read-calib", str(tmp_path / "back.pb")]) == 0
     assert (tmp_path / "back.pb").read_bytes() == calib.read_bytes()
     other = tmp_path / "other.pb"
     other.write_bytes(calib.read_bytes()[:-10] + bytes(10))
-    assert main(["device", "--port", device.url, "verify", str(other)]) == 2
+    assert main([*port, "verify", str(other)]) == 2
     assert "verification failed" in capsys.readouterr().err
+    short_session(tmp_path / "s.mcap", ErrorModel(), 0.5, 21)
+    assert main([*port, "--quiet", "replay", str(tmp_path / "s.mcap"),
+                 "--out", str(tmp_path / "replay.npz")]) == 0
+    assert "replayed 30 frames" in capsys.readouterr().out
+    assert main([*port, "reset"]) == 0
+    assert main([*port, "--quiet", "stream", "--session", str(tmp_path / "s.mcap"),
+                 "--out", str(tmp_path / "stream.npz")]) == 0
+    assert "streamed 30 poses of 30 frames sent" in capsys.readouterr().out
+    np.testing.assert_array_equal(np.load(tmp_path / "replay.npz")["theta"],
+                                  np.load(tmp_path / "stream.npz")["theta"])
     assert main(["device", "--port", "socket://127.0.0.1:1", "--timeout", "0.5", "info"]) == 2
     assert "cannot open" in capsys.readouterr().err
 
@@ -128,7 +278,7 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
     first = DeviceProcess(flash)
     try:
         with DeviceClient(first.url) as client:
-            client.write_calibration(old)
+            client.write_calibration(old, station_key=STATION_KEY)
     finally:
         first.stop()
     image = flash.read_bytes()
@@ -139,20 +289,15 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
     outcomes = {"old": 0, "new": 0}
     for cut in offsets:
         flash.write_bytes(image)
-        cutting = subprocess.Popen(
-            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash", str(flash), "--glove-id", GLOVE_ID,
-             "--power-cut-after", str(cut)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True)
-        assert cutting.stdout is not None
-        url = "socket://" + cutting.stdout.readline().split()[-1]
+        cutting = DeviceProcess(flash, GLOVE_ID, "--power-cut-after", str(cut))
         try:
-            with DeviceClient(url, timeout_s=5.0) as client:
-                client.write_calibration(new)
+            with DeviceClient(cutting.url, timeout_s=2.0) as client:
+                client.write_calibration(new)  # the wearer's hand: a user-level write
         except DeviceError:
             pass  # the supply dropped
-        if cutting.poll() is None:  # the budget outlasted the write: no cut
-            cutting.kill()
-        cutting.wait(timeout=10)
+        if cutting.proc.poll() is None:  # the budget outlasted the write: no cut
+            cutting.stop()
+        cutting.proc.wait(timeout=10)
         after = DeviceProcess(flash)
         try:
             with DeviceClient(after.url) as client:

@@ -36,6 +36,14 @@ def quantize(values: object, bits: int) -> IntArray:
     return q.astype(np.int32)
 
 
+def nominal_wavelengths_q8() -> IntArray:
+    """Each grating's unstrained wavelength as the firmware holds it
+    (firmware/generated kNominal, pm x 2^8): the wire's shifts are from these."""
+    from fiberhand.glove import load_glove
+
+    return quantize(load_glove().fiber.bragg_nominal_pm, WAVELENGTH_BITS)
+
+
 def theta_raw(theta: object) -> IntArray:
     """theta (28,) in rad / mm -> the firmware's raw int32 (28,)."""
     th = np.asarray(theta, dtype=np.float64)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,13 +19,14 @@ from fiberhand.firmware import (
     replay_session,
 )
 from fiberhand.firmware.encode import (
+    nominal_wavelengths_q8,
     quantize,
     rounded_placement,
     rounded_shape,
     theta_raw,
     theta_value,
 )
-from fiberhand.firmware.replay import FirmwarePoses, decode_poses, encode_stream
+from fiberhand.firmware.replay import REPO, FirmwarePoses, decode_poses, encode_stream
 from fiberhand.glove import HubPlacement, load_glove
 from fiberhand.handmodel import HandShape, scale_hand
 from fiberhand.recording import Session
@@ -153,3 +155,10 @@ def test_cli_replay_errors_are_one_line(tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["replay", str(tmp_path / "none.mcap")]) == 2
     assert "none.mcap does not exist" in capsys.readouterr().err
+
+
+def test_nominal_wavelengths_are_the_firmwares() -> None:
+    header = (REPO / "firmware" / "generated" / "fiber_constants.hpp").read_text()
+    table = re.search(r"kNominal\[kGratings\] = \{([^}]*)\}", header)
+    assert table is not None
+    assert nominal_wavelengths_q8().tolist() == [int(v) for v in table.group(1).split(",")]

@@ -1,0 +1,150 @@
+"""The demo's device stage: the calibration goes to the x86 device over the
+link and every recording is replayed through it (DESIGN.md "Device link").
+
+The device is ``fiberhand-fw-sim`` on a loopback TCP port with its flash in
+``<out>/device``, provisioned with a secret derived from a station key made
+for this run. Everything goes through the real command line
+(``fiberhand device ...`` in a subprocess): the first don's calibration is a
+factory write (aligned tunnel tables; ``--station-key``), each later don
+rewrites only the user-level part (its hand and self-calibrated hub
+placement), which needs no unlock. The device's poses are held against
+``fh_replay``'s, which the aligned pass already computed from the same
+inputs: they must be equal bit for bit.
+"""
+
+from __future__ import annotations
+
+import secrets
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fiberhand.device.calibration import Provenance, calibration_record
+from fiberhand.device.unlock import device_secret
+from fiberhand.firmware.encode import theta_value
+from fiberhand.firmware.replay import firmware_binary
+from fiberhand.glove import HubPlacement
+from fiberhand.handmodel import scale_hand
+from fiberhand.recording import read_session
+from fiberhand.registration import TunnelTable
+
+GLOVE_ID = "FH-DEMO-0001"
+
+
+@dataclass(frozen=True)
+class DeviceDon:
+    """One don for the device: its recordings, hand placement and fh_replay's angles."""
+
+    session: str  # e.g. S00_session0
+    recordings: Sequence[Path]
+    placement: HubPlacement
+    fh_replay_theta: Sequence[NDArray[np.float64]]  # per recording, (G, 28)
+
+
+class DeviceStageError(RuntimeError):
+    pass
+
+
+def _fiberhand(args: Sequence[str], log: Path) -> str:
+    """Run ``fiberhand ARGS`` (this interpreter's package); its stdout, or the error in words."""
+    proc = subprocess.run([sys.executable, "-m", "fiberhand.cli", *args], capture_output=True,
+                          text=True, check=False)
+    with log.open("a", encoding="utf-8") as f:
+        f.write(f"$ fiberhand {' '.join(args)}\n{proc.stdout}{proc.stderr}")
+    if proc.returncode != 0:
+        raise DeviceStageError(f"fiberhand {args[3] if len(args) > 3 else ''} failed: "
+                               f"{proc.stderr.strip().splitlines()[-1:]}")
+    return proc.stdout
+
+
+def run_device_stage(out: Path, dons: Sequence[DeviceDon], tables: Mapping[str, TunnelTable],
+                     provenance: Provenance,
+                     progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Calibrate the x86 device and replay every recording through it; the summary."""
+    folder = out / "device"
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / "device.log"
+    log.write_text("", encoding="utf-8")
+    flash = folder / "flash.bin"
+    flash.unlink(missing_ok=True)  # a fresh device, as off the production line
+    station_key = secrets.token_bytes(32)
+    key_file = folder / "station.key"
+    key_file.write_text(station_key.hex() + "\n", encoding="utf-8")
+    secret_file = folder / "device.secret"
+    secret_file.write_text(device_secret(station_key, GLOVE_ID.encode()).hex() + "\n",
+                           encoding="utf-8")
+    sim = subprocess.Popen(
+        [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash",
+         str(flash), "--glove-id", GLOVE_ID, "--secret-file", str(secret_file)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert sim.stdout is not None
+        line = sim.stdout.readline()
+        if not line.startswith("listening on "):
+            raise DeviceStageError(f"fiberhand-fw-sim did not start: {line!r}")
+        port = ["device", "--port", "socket://" + line.split()[-1], "--quiet"]
+        return _run(folder, log, port, key_file, dons, tables, provenance, progress)
+    finally:
+        sim.kill()
+        sim.wait(timeout=10)
+
+
+def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequence[DeviceDon],
+         tables: Mapping[str, TunnelTable], provenance: Provenance,
+         progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+    frames = identical = writes = 0
+    seconds = 0.0
+    total = sum(t.shape[0] for d in dons for t in d.fh_replay_theta)
+    for k, don in enumerate(dons):
+        meta = read_session(don.recordings[0]).metadata
+        shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
+        calib = folder / f"{don.session}.calib.pb"
+        calib.write_bytes(calibration_record(GLOVE_ID, tables, shape, don.placement,
+                                             meta.hand_length_mm, meta.hand_breadth_mm,
+                                             provenance=provenance))
+        factory = ["--station-key", str(key_file)] if k == 0 else []
+        _fiberhand([*port, "write-calib", str(calib), *factory], log)
+        writes += 1
+        for path, want in zip(don.recordings, don.fh_replay_theta, strict=True):
+            poses = folder / f"{path.stem}.poses.npz"
+            _fiberhand([*port, "reset"], log)
+            started = time.perf_counter()
+            _fiberhand([*port, "replay", str(path), "--out", str(poses)], log)
+            seconds += time.perf_counter() - started
+            got = theta_value(np.load(poses)["theta"])
+            if got.shape != want.shape:
+                raise DeviceStageError(f"{path.name}: the device returned {got.shape[0]} poses "
+                                       f"for {want.shape[0]} frames")
+            same = np.all((got == want) | (np.isnan(got) & np.isnan(want)), axis=1)
+            frames += got.shape[0]
+            identical += int(np.count_nonzero(same))
+            if progress is not None:
+                progress(frames, total)
+    counters = _fiberhand([*port, "counters"], log)
+    return {
+        "glove_id": GLOVE_ID,
+        "transport": "TCP (fiberhand-fw-sim), fiberhand device over a pyserial socket:// URL",
+        "calibration_writes": writes,
+        "factory_writes": 1,
+        "frames_replayed": frames,
+        "frames_identical_to_fh_replay": identical,
+        "replay_s_per_frame_over_link": seconds / max(frames, 1),
+        "device_counters": dict(_parse_counters(counters)),
+        "log": str(log),
+    }
+
+
+def _parse_counters(text: str) -> list[tuple[str, int]]:
+    out = []
+    for line in text.splitlines():
+        name, _, value = line.partition(" ")
+        if value.strip().isdigit():
+            out.append((name, int(value)))
+    return out
