@@ -24,6 +24,22 @@ constexpr SweepMultipliers make_sweep_multipliers() {
 
 constexpr SweepMultipliers kSweep = make_sweep_multipliers();
 
+// shift_round(v c, 30) for a Q1.30 multiplier 0 <= c < 2^30 without the
+// product: |v| reaches 2^39 at Q8.23 inputs (a 4 mm second difference x 6 x
+// 2^kExtra), so v c would overflow int64. |v| = hi 2^30 + lo, and hi c 2^30
+// is a whole multiple of 2^30, so the rounding (half away from zero, on the
+// magnitude) is exactly shift_round's.
+constexpr int64_t mul_q30(int64_t v, int64_t c) {
+  const uint64_t neg = v < 0 ? ~uint64_t{0} : 0;
+  const uint64_t mag = (static_cast<uint64_t>(v) ^ neg) - neg;
+  const uint64_t uc = static_cast<uint64_t>(c);
+  const uint64_t r = (mag >> 30) * uc + (((mag & ((uint64_t{1} << 30) - 1)) * uc +
+                                          (uint64_t{1} << 29)) >> 30);
+  return static_cast<int64_t>((r ^ neg) - neg);
+}
+static_assert(mul_q30(-(int64_t{3} << 29), int64_t{1} << 29) == shift_round(-(int64_t{3} << 58), 30),
+              "mul_q30 rounds as shift_round");
+
 // Second derivatives M (scaled by 2^kExtra) of one coordinate; d_i = 6 (y_{i-1} - 2 y_i + y_{i+1}).
 void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
   int64_t d[kMaxSplineKnots];
@@ -43,13 +59,13 @@ void second_derivatives(const Vec3P* p, int n, int axis, int64_t* mm) {
       if (i > n - 3) break;
       int64_t rhs = d[i] - prev_d;
       if (i == n - 3) rhs -= mm[n - 2];
-      dp[i] = shift_round(rhs * cp[i], 30);
+      dp[i] = mul_q30(rhs, cp[i]);
       prev_d = dp[i];
     }
     mm[n - 3] = dp[n - 3];
     for (int i = kMaxSplineKnots - 4; i >= 2; --i) {
       if (i > n - 4) continue;
-      mm[i] = dp[i] - shift_round(cp[i] * mm[i + 1], 30);
+      mm[i] = dp[i] - mul_q30(mm[i + 1], cp[i]);
     }
   }
   mm[0] = 2 * mm[1] - mm[2];

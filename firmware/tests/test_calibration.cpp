@@ -66,6 +66,13 @@ TEST(Calibration, BadRecordsAreRefusedWithTheirReason) {
   const uint8_t other[fh::kGloveIdBytes] = {'F', 'H', '-', 'L', '1', '-', '0', '0', '0', '7'};
   EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size(), other, &cal, &ts),
             CalibrationStatus::kForeignGlove);
+  // A handedness no enum value names (39): refused, never loaded as the enum
+  // (found by fuzz_calibration under UBSan).
+  std::vector<uint8_t> odd = rec;
+  odd.push_back(0x18);  // field 3, varint
+  odd.push_back(39);
+  EXPECT_EQ(fh::parse_calibration(odd.data(), odd.size(), kGlove, &cal, &ts),
+            CalibrationStatus::kMalformed);
   // Truncated: the protobuf stream ends inside a field.
   EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size() / 2, kGlove, &cal, &ts),
             CalibrationStatus::kMalformed);

@@ -122,6 +122,26 @@ TEST(Upsample, MatchesADenseDoubleSolveOnFiberLikeCurves) {
   EXPECT_LE(worst, 1.0);  // raw LSB of Q15.16
 }
 
+TEST(Upsample, TheLargestAcceptedKinkAtQ8_23StaysExact) {
+  // A 3.9 mm kink passes the 4 mm guard at 23 fraction bits; the sweep's
+  // products then exceed int64 (found by fuzz_device_command), so they are
+  // split. The result still matches the dense double solve.
+  for (int n : {6, 7, 40}) {
+    std::vector<double> xs(static_cast<size_t>(n), 0.0), ys(static_cast<size_t>(n), 0.0);
+    xs[2] = (1 << 24) - (1 << 20) - 1;  // the second difference at knot 2 is -2x: in range
+    ys[static_cast<size_t>(n) - 3] = -((1 << 23) + 12345);
+    Points p;
+    for (size_t i = 0; i < xs.size(); ++i) p.push_back({fh::Pos{raw(xs[i])}, fh::Pos{raw(ys[i])}, fh::Pos{0}});
+    Points out(static_cast<size_t>((n - 1) * 3 + 1));
+    ASSERT_EQ(fh::upsample(p.data(), n, 3, out.data(), 0, -1, -1, 23), fh::UpsampleStatus::kOk);
+    const std::vector<double> wx = spline_double(xs, 3), wy = spline_double(ys, 3);
+    for (size_t j = 0; j < out.size(); ++j) {
+      EXPECT_LE(std::fabs(out[j].x.raw - wx[j]), 1.0) << "n " << n << " sample " << j;
+      EXPECT_LE(std::fabs(out[j].y.raw - wy[j]), 1.0) << "n " << n << " sample " << j;
+    }
+  }
+}
+
 TEST(Upsample, BadInputIsAStatusAndNothingAllocates) {
   Points p(10, fh::Vec3P{});
   Points out(100);
