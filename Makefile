@@ -19,6 +19,8 @@ help:
 	@echo "make setup  - only create build/venv with the host package"
 	@echo "make bench  - time the firmware's x86 stages beside the float reference"
 	@echo "make firmware - only build the x86 firmware (build/firmware-host)"
+	@echo "make firmware-mps2 - build the QEMU mps2-an386 images (build/firmware-mps2)"
+	@echo "make test-hil - the MCU image under QEMU: on-target tests, host client over UART"
 	@echo "make test-sanitize - the firmware's ctest under ASan + UBSan (build/firmware-asan)"
 	@echo "make fuzz   - each firmware libFuzzer target for FUZZ_SECONDS (default 300):"
 	@echo "              executions, coverage and crashes per target (build/firmware-fuzz)"
@@ -54,7 +56,7 @@ $(STAMP): $(PIP_STAMP) $(PB_MANIFEST)
 demo: $(STAMP) firmware
 	$(VENV)/bin/fiberhand demo --out build/demo
 
-test: test-firmware test-sanitize fuzz-smoke test-host lint
+test: test-firmware test-sanitize fuzz-smoke test-host test-hil lint
 
 # The host tests replay sessions through the x86 firmware (fh_replay).
 test-host: $(STAMP) firmware usb-emulator-deps
@@ -121,8 +123,30 @@ fuzz: fuzz-build
 fuzz-smoke: fuzz-build
 	sh firmware/fuzz/run_fuzz.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS)
 
+# The firmware on QEMU's mps2-an386 (Cortex-M4; firmware/platform/mps2/README.md):
+# Debian's arm-none-eabi toolchain and QEMU, nanopb's runtime and mbedtls'
+# SHA-256 from Debian's source packages (unpacked under the build directory),
+# and for make bench's 32-bit x86 build gcc's multilib.
+MPS2_BUILD := build/firmware-mps2
+MPS2_TOOLS := gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-dev \
+  qemu-system-arm g++-multilib
+.PHONY: firmware-mps2 test-hil
+firmware-mps2: firmware-tools
+	@command -v arm-none-eabi-g++ >/dev/null && command -v qemu-system-arm >/dev/null && \
+	  test -f /usr/lib/arm-none-eabi/newlib/libc_nano.a && \
+	  test -d /usr/include/newlib/c++ && test -f /usr/lib/gcc/x86_64-linux-gnu/12/32/libstdc++.a || { \
+	  echo "installing $(MPS2_TOOLS)"; apt-get update -qq && apt-get install -y -qq $(MPS2_TOOLS); }
+	cmake -S firmware -B $(MPS2_BUILD) -DCMAKE_BUILD_TYPE=Release \
+	  -DCMAKE_TOOLCHAIN_FILE=$(CURDIR)/firmware/platform/mps2/toolchain.cmake
+	cmake --build $(MPS2_BUILD) -j2
+
+# HIL tests on the board (hil_tests/README.md): the on-target test runner, and the
+# device image driven by the real host client over its UART (QEMU's TCP socket).
+test-hil: $(STAMP) firmware firmware-mps2
+	$(PY) -m pytest -c host/pyproject.toml -p no:cacheprovider hil_tests/mps2
+
 # Benchmarks (tools/bench/bench.py): firmware x86 vs the float reference, side by side.
-bench: $(STAMP) firmware
+bench: $(STAMP) firmware firmware-mps2
 	$(PY) tools/bench/bench.py
 
 lint: $(STAMP)

@@ -30,6 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import mcu  # tools/bench/mcu.py, beside this script
 import numpy as np
 from fiberhand.firmware import replay_session
 from fiberhand.firmware.encode import theta_value
@@ -212,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
                    "firmware_ik_iterations_mean": fw["ik_iterations_mean"]},
         "goal": {"firmware_x86_us_per_frame_below": 50.0, "ratio_at_least": 100.0},
     }
+    print("bench: the MCU image on QEMU ...", file=sys.stderr)
+    mcu_report = mcu.measure(args.seconds)
+    report.update(mcu_report)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     print(f"{'stage':<36} {'firmware us':>12} {'reference us':>13} {'ratio':>7}")
@@ -221,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
           f"+ IK): firmware x86 {report['firmware_x86_us_per_frame']:.0f} us, reference "
           f"{report['reference_us_per_frame']:.0f} us, ratio {report['ratio']:.0f} "
           "(goal: under 50 us and 100x)")
+    mcu.print_report(mcu_report)
     print(f"wrote {OUT.relative_to(REPO)}")
     return 0
 
