@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -34,7 +35,8 @@ from fiberhand.simulator._synthetic import short_session
 from fiberhand.simulator.sensor import ErrorModel
 
 REPO = Path(__file__).resolve().parents[2]
-MPS2 = REPO / "build" / "firmware-mps2"
+#: `make firmware-mps2`'s build; FIBERHAND_MPS2_DIR overrides (a second checkout's build).
+MPS2 = Path(os.environ.get("FIBERHAND_MPS2_DIR", REPO / "build" / "firmware-mps2"))
 IMAGES = MPS2 / "platform" / "mps2"
 M32 = REPO / "build" / "firmware-m32" / "fh_replay"
 # The libraries fh_replay links (firmware/CMakeLists.txt), for the -m32 build.
