@@ -89,6 +89,34 @@ void unlock_response(const uint8_t (&secret)[kUnlockSecretBytes],
   hmac_sha256(secret, kUnlockSecretBytes, msg, sizeof msg, out);
 }
 
+namespace {
+
+int hex_digit(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+}  // namespace
+
+bool parse_secret_hex(const char* text, size_t n, uint8_t (&secret)[kUnlockSecretBytes]) {
+  size_t got = 0;
+  int high = -1;
+  for (size_t i = 0; i < n; ++i) {
+    if (text[i] == ' ' || text[i] == '\n' || text[i] == '\r' || text[i] == '\t') continue;
+    const int v = hex_digit(text[i]);
+    if (v < 0 || got == kUnlockSecretBytes) return false;
+    if (high < 0) {
+      high = v;
+    } else {
+      secret[got++] = static_cast<uint8_t>(high << 4 | v);
+      high = -1;
+    }
+  }
+  return got == kUnlockSecretBytes && high < 0;
+}
+
 bool equal_constant_time(const uint8_t* a, const uint8_t* b, size_t n) {
   uint8_t diff = 0;
   for (size_t i = 0; i < n; ++i) diff = static_cast<uint8_t>(diff | (a[i] ^ b[i]));

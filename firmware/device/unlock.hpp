@@ -48,6 +48,10 @@ void unlock_response(const uint8_t (&secret)[kUnlockSecretBytes],
                      const uint8_t (&glove_id)[kGloveIdBytes],
                      const uint8_t (&challenge)[kChallengeBytes], uint8_t (&out)[kDigestBytes]);
 
+// A provisioned secret as its file holds it: 64 hex digits, whitespace
+// anywhere allowed; false for anything else.
+bool parse_secret_hex(const char* text, size_t n, uint8_t (&secret)[kUnlockSecretBytes]);
+
 // Equality in time independent of where the inputs differ.
 bool equal_constant_time(const uint8_t* a, const uint8_t* b, size_t n);
 

@@ -67,3 +67,19 @@ TEST(Unlock, GateTakesOneAnswerPerChallenge) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(Unlock, SecretFilesParseAsExactly64HexDigits) {
+  uint8_t s[fh::kUnlockSecretBytes];
+  const std::string good = " 00112233445566778899aabbccddeeff\n00112233445566778899AABBCCDDEEFF\r\n";
+  ASSERT_TRUE(fh::parse_secret_hex(good.data(), good.size(), s));
+  EXPECT_EQ(s[0], 0x00);
+  EXPECT_EQ(s[15], 0xFF);
+  EXPECT_EQ(s[31], 0xFF);
+  for (const std::string& bad : {good.substr(0, 64), good + "0", good + "00", std::string(63, 'a') + "g"}) {
+    EXPECT_FALSE(fh::parse_secret_hex(bad.data(), bad.size(), s)) << bad;
+  }
+}
+
+}  // namespace

@@ -42,13 +42,6 @@ bool equal(const char* a, const char* b) {
   return a[i] == b[i];
 }
 
-int hex_digit(char c) {
-  if (c >= '0' && c <= '9') return c - '0';
-  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-  return -1;
-}
-
 // 64 hex digits (surrounding whitespace allowed), as fiberhand-fw-sim reads it.
 bool read_secret(const char* path, uint8_t (&secret)[fh::kUnlockSecretBytes]) {
   const int h = fh::mps2::sh_open(path, fh::mps2::kReadBinary);
@@ -56,20 +49,7 @@ bool read_secret(const char* path, uint8_t (&secret)[fh::kUnlockSecretBytes]) {
   char text[160] = {};
   const size_t n = fh::mps2::sh_read_some(h, text, sizeof text - 1);
   fh::mps2::sh_close(h);
-  size_t got = 0;
-  int high = -1;
-  for (size_t i = 0; i < n; ++i) {
-    if (text[i] == ' ' || text[i] == '\n' || text[i] == '\r' || text[i] == '\t') continue;
-    const int v = hex_digit(text[i]);
-    if (v < 0 || got == fh::kUnlockSecretBytes) return false;
-    if (high < 0) {
-      high = v;
-    } else {
-      secret[got++] = static_cast<uint8_t>(high << 4 | v);
-      high = -1;
-    }
-  }
-  return got == fh::kUnlockSecretBytes && high < 0;
+  return fh::parse_secret_hex(text, n, secret);
 }
 
 bool parse_count(const char* s, size_t* out) {

@@ -63,13 +63,6 @@ void fill_random(uint8_t* out, size_t n) {
   }
 }
 
-int hex_digit(char c) {
-  if (c >= '0' && c <= '9') return c - '0';
-  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-  return -1;
-}
-
 // 64 hex digits (surrounding whitespace allowed).
 bool read_secret(const char* path, uint8_t (&secret)[fh::kUnlockSecretBytes]) {
   std::FILE* f = std::fopen(path, "r");
@@ -77,20 +70,7 @@ bool read_secret(const char* path, uint8_t (&secret)[fh::kUnlockSecretBytes]) {
   char text[160] = {};
   const size_t n = std::fread(text, 1, sizeof text - 1, f);
   std::fclose(f);
-  size_t got = 0;
-  int high = -1;
-  for (size_t i = 0; i < n; ++i) {
-    if (text[i] == ' ' || text[i] == '\n' || text[i] == '\r' || text[i] == '\t') continue;
-    const int v = hex_digit(text[i]);
-    if (v < 0 || got == fh::kUnlockSecretBytes) return false;
-    if (high < 0) {
-      high = v;
-    } else {
-      secret[got++] = static_cast<uint8_t>(high << 4 | v);
-      high = -1;
-    }
-  }
-  return got == fh::kUnlockSecretBytes && high < 0;
+  return fh::parse_secret_hex(text, n, secret);
 }
 
 }  // namespace
