@@ -6,9 +6,13 @@
 // are exact int64 sums (rows and Jacobian entries are clamped to 32 units, so
 // 128 rows cannot overflow: 2^54 x 2^7). The damped normal matrix is scaled
 // by a power of two per column to a unit diagonal, factored by Cholesky in
-// Q1.30 with overflow-checked int64 arithmetic, and the right-hand side
-// shares one exponent. Levenberg-Marquardt damping mu = 10^k follows the
-// reference's schedule; the iteration count is bounded by kIkIterations.
+// Q1.30 with the root ordered last (no fill-in: work on each row's envelope)
+// and int64 arithmetic that bounds instead of checking every operation, and
+// the right-hand side shares one exponent. Levenberg-Marquardt damping mu =
+// 10^k follows the reference's schedule; the iteration count is bounded by
+// kIkIterations. A trial step costs FK, the nearest search and the residuals;
+// J^T J is formed only where a solve needs it. No allocation; about 1.2 M
+// Cortex-M4 instructions for a typical tracked frame, 2.1 M at the bound.
 #pragma once
 
 #include <cstdint>
@@ -55,17 +59,43 @@ struct IkResult {
   bool solved;       // false: bad input (no fiber, n out of range); theta = initial
 };
 
-// Scratch kept by the caller (about 12 KB).
+// The nearest point of a fiber to a spline locator (nearest_on_polyline):
+// a sample, or the foot inside a segment with the segment's unit tangent.
+struct IkFoot {
+  Vec3P point;
+  bool on_segment;
+  Unit tangent[3];
+};
+
+// A fiber's samples in blocks with their bounding boxes, so the nearest
+// search visits the few blocks that can hold the nearest sample.
+constexpr int kIkSearchBlock = 16;
+constexpr int kIkSearchBlocks = kIkMaxFiberPoints / kIkSearchBlock;
+struct IkFiberIndex {
+  int32_t lo[kIkSearchBlocks][3];
+  int32_t hi[kIkSearchBlocks][3];
+};
+
+// What the residual rows need (eq's accumulator): the cost alone (a trial
+// step), J^T r too (the final gradient test), or J^T J as well (a solve).
+enum class IkNeed { kCost, kGradient, kNormal };
+
+// Scratch kept by the caller (about 18 KB).
 struct IkWorkspace {
   struct Normal {
     int64_t h[kIkMaxFree][kIkMaxFree];
     int64_t g[kIkMaxFree];
     int64_t cost;
-  } eq[2];
-  int64_t a[kIkMaxFree][kIkMaxFree];  // scaled damped matrix, then its Cholesky factor
-  int64_t x[kIkMaxFree];
-  int hint[kLocators];  // nearest fiber sample per locator, between evaluations
+  } eq;  // at the current theta (J^T J only when a solve needs it)
+  int32_t a[kIkMaxFree][kIkMaxFree];  // scaled damped matrix, then its Cholesky factor
+  int32_t x[kIkMaxFree];
+  // FK and the spline locators' feet at the current theta and at a trial step
+  // (swapped when the step is taken); at the end pose is the result's.
   HandPoseQ pose;
+  HandPoseQ trial_pose;
+  IkFoot feet[2][kLocators];
+  int hint[kLocators];  // nearest fiber sample per locator, between evaluations
+  IkFiberIndex index[5];
 };
 
 // The parameters the solve moves: the root and the joints of digits with a
@@ -79,7 +109,7 @@ struct FreeSet {
 void select_free(const IkFibers& fibers, FreeSet* out);
 
 // The objective at theta (LSB 2^-44), leaving J^T J and J^T r over the free
-// parameters in ws->eq[0] (for diagnosis and the gradient test).
+// parameters in ws->eq (for diagnosis and the gradient test).
 int64_t ik_objective(const IkModel& model, const IkFibers& fibers,
                      const int32_t (&theta)[kParameters], const int32_t* previous,
                      IkWorkspace* ws);

@@ -35,6 +35,16 @@ constexpr int64_t shift_round(int64_t v, int s) {
   return static_cast<int64_t>((r ^ m) - m);
 }
 
+// v / 2^s rounded to nearest, ties towards +infinity (floor(v / 2^s + 1/2));
+// s in [1, 61], |v| < 2^62. Where a tie's direction does not matter this is
+// cheaper than shift_round: v + 2^62 is never negative, so on a 32-bit core it
+// is a 64-bit add and shift without sign handling.
+constexpr int64_t shift_round_up(int64_t v, int s) {
+  const uint64_t biased =
+      static_cast<uint64_t>(v) + (uint64_t{1} << 62) + (uint64_t{1} << (s - 1));
+  return static_cast<int64_t>(biased >> s) - (int64_t{1} << (62 - s));
+}
+
 constexpr int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
 
 // num / den rounded to nearest, ties away from zero; den > 0.

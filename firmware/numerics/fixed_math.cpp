@@ -112,6 +112,51 @@ uint32_t isqrt64(uint64_t n) {
   return static_cast<uint32_t>(x);
 }
 
+uint32_t div64_32(uint64_t n, uint32_t d) {
+  // Normalise d to its top bit (the quotient is unchanged with n shifted alike).
+  const int s = __builtin_clz(d);
+  const uint32_t v = d << s;
+  const uint64_t un = n << s;  // n < d 2^32, so n 2^s < 2^64
+  const uint32_t un32 = static_cast<uint32_t>(un >> 32);  // < v
+  const uint32_t un10 = static_cast<uint32_t>(un);
+  const uint32_t vn1 = v >> 16;
+  const uint32_t vn0 = v & 0xFFFFU;
+  const uint32_t un1 = un10 >> 16;
+  const uint32_t un0 = un10 & 0xFFFFU;
+  // Each digit: estimate from the top divisor digit, at most two corrections.
+  uint32_t q1 = un32 / vn1;
+  uint32_t rhat = un32 - q1 * vn1;
+  for (int k = 0; k < 2; ++k) {
+    if (q1 < 0x10000U && q1 * vn0 <= ((rhat << 16) | un1)) break;
+    --q1;
+    rhat += vn1;
+    if (rhat >= 0x10000U) break;
+  }
+  const uint32_t un21 = (un32 << 16) + un1 - q1 * v;  // mod 2^32: the true value is < v
+  uint32_t q0 = un21 / vn1;
+  rhat = un21 - q0 * vn1;
+  for (int k = 0; k < 2; ++k) {
+    if (q0 < 0x10000U && q0 * vn0 <= ((rhat << 16) | un0)) break;
+    --q0;
+    rhat += vn1;
+    if (rhat >= 0x10000U) break;
+  }
+  return (q1 << 16) | q0;
+}
+
+uint32_t isqrt64_nodiv(uint64_t n) {
+  if (n == 0) return 0;
+  const int s = clz64(n) & ~1;
+  const uint64_t nn = n << s;  // [2^62, 2^64): root in [2^31, 2^32)
+  // sqrt(nn) = nn / sqrt(nn) = (nn 2^-32) y.m 2^-30 (y.e = 62 here), within 9.
+  const Rsqrt y = rsqrt64(nn);
+  uint64_t r = ((nn >> 32) * y.m) >> 30;
+  if (r > 0xFFFFFFFFULL) r = 0xFFFFFFFFULL;
+  for (int k = 0; k < 16 && r * r > nn; ++k) --r;  // r < 2^32: r^2 exact
+  for (int k = 0; k < 16 && r < 0xFFFFFFFFULL && (r + 1) * (r + 1) <= nn; ++k) ++r;
+  return static_cast<uint32_t>(r) >> (s / 2);
+}
+
 Pos sqrt(Pos x) {
   if (x.raw <= 0) return Pos{};
   const uint64_t n = static_cast<uint64_t>(x.raw) << 16;  // sqrt(raw * 2^16) is the Q16 root

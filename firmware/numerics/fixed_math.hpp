@@ -36,6 +36,15 @@ constexpr uint64_t floor_sqrt_constexpr(uint64_t v) {
 // 6 iterations plus one correction.
 uint32_t isqrt64(uint64_t n);
 
+// floor(n / d) for d > 0 and n < d 2^32 (the quotient fits 32 bits), exact:
+// two 32-bit hardware divisions (Knuth D, 16-bit digits) instead of a
+// 64-bit division (a library call of ~100 instructions on Cortex-M4).
+uint32_t div64_32(uint64_t n, uint32_t d);
+
+// floor(sqrt(n)), exactly isqrt64's results without a division: rsqrt64's
+// estimate of the root (within 9), then exact steps on r^2 <= n < (r + 1)^2.
+uint32_t isqrt64_nodiv(uint64_t n);
+
 // 1 / sqrt(n) for n > 0 as m 2^-e (m in [2^30, 2^31]): a top-byte seed and
 // three multiply-only Newton steps y <- y (3 - x y^2) / 2, no division.
 // n = 0 gives {0, 0}.

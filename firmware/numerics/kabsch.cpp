@@ -5,14 +5,26 @@
 namespace fh {
 namespace {
 
-// Rounded mean of n int32 values (exact int64 sum).
-int32_t mean(const Vec3P* pts, int n, int axis) {
+// Rounded mean of one coordinate of n points (exact int64 sum), and whether
+// every point lies within kKabschMaxSpreadRaw of it (from the extremes).
+bool centre(const Vec3P* pts, int n, int axis, int32_t* mean) {
+  const int count = n < kKabschMaxPoints ? n : kKabschMaxPoints;
   int64_t sum = 0;
-  for (int i = 0; i < kKabschMaxPoints; ++i) {
-    if (i >= n) break;
-    sum += component(pts[i], axis);
+  int32_t lo = component(pts[0], axis);
+  int32_t hi = lo;
+  for (int i = 0; i < count; ++i) {
+    const int32_t v = component(pts[i], axis);
+    sum += v;
+    lo = v < lo ? v : lo;
+    hi = v > hi ? v : hi;
   }
-  return static_cast<int32_t>(div_round(sum, n));
+  *mean = static_cast<int32_t>(div_round(sum, n));
+  return int64_t{hi} - *mean < kKabschMaxSpreadRaw && int64_t{*mean} - lo < kKabschMaxSpreadRaw;
+}
+
+// v - c for a difference known to fit int32 (wrapping arithmetic, no overflow).
+int32_t centred(int32_t v, int32_t c) {
+  return static_cast<int32_t>(static_cast<uint32_t>(v) - static_cast<uint32_t>(c));
 }
 
 // Rotate rows/columns p, q of the symmetric 4x4 a and columns of v by the
@@ -59,27 +71,29 @@ KabschStatus kabsch(const Vec3P* source, const Vec3P* target, int n, RigidTransf
   if (n > kKabschMaxPoints) return KabschStatus::kTooManyPoints;
   int32_t cs[3];
   int32_t ct[3];
+  bool inside = true;
   for (int a = 0; a < 3; ++a) {
-    cs[a] = mean(source, n, a);
-    ct[a] = mean(target, n, a);
+    inside = centre(source, n, a, &cs[a]) && inside;
+    inside = centre(target, n, a, &ct[a]) && inside;
   }
+  if (!inside) return KabschStatus::kOutOfRange;
   // Cross-covariance S_ab = sum (p_a - cp_a)(q_b - cq_b): exact in int64 for
-  // centred coordinates below 2^26 raw (1024 mm) and n <= 1024.
+  // centred coordinates below 2^26 raw (1024 mm) and n <= 1024. Centred
+  // values fit int32, so each term is one 32 x 32 -> 64 multiply-add; one row
+  // a per pass keeps the three sums in registers.
+  const int count = n < kKabschMaxPoints ? n : kKabschMaxPoints;
   int64_t m[3][3] = {};
-  for (int i = 0; i < kKabschMaxPoints; ++i) {
-    if (i >= n) break;
-    int64_t dp[3];
-    int64_t dq[3];
-    for (int a = 0; a < 3; ++a) {
-      dp[a] = int64_t{component(source[i], a)} - cs[a];
-      dq[a] = int64_t{component(target[i], a)} - ct[a];
-      if (abs64(dp[a]) >= kKabschMaxSpreadRaw || abs64(dq[a]) >= kKabschMaxSpreadRaw) {
-        return KabschStatus::kOutOfRange;
-      }
+  for (int a = 0; a < 3; ++a) {
+    int64_t s0 = 0, s1 = 0, s2 = 0;
+    for (int i = 0; i < count; ++i) {
+      const int32_t p = centred(component(source[i], a), cs[a]);
+      s0 += int64_t{p} * centred(target[i].x.raw, ct[0]);
+      s1 += int64_t{p} * centred(target[i].y.raw, ct[1]);
+      s2 += int64_t{p} * centred(target[i].z.raw, ct[2]);
     }
-    for (int a = 0; a < 3; ++a) {
-      for (int b = 0; b < 3; ++b) m[a][b] += dp[a] * dq[b];
-    }
+    m[a][0] = s0;
+    m[a][1] = s1;
+    m[a][2] = s2;
   }
   int64_t biggest = 0;
   for (auto& row : m) {

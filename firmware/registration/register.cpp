@@ -10,26 +10,51 @@ constexpr uint64_t kU64Max = ~uint64_t{0};
 
 uint64_t add_sat(uint64_t a, uint64_t b) { return a > kU64Max - b ? kU64Max : a + b; }
 
-// Sum over the template of (kappa_f[i] - kappa_t[i])^2, differences rounded to
-// 2^-26 /mm (|d| < 2^28, so a block of 256 squares stays below 2^64; blocks
-// add with saturation, which gives the same sum as saturating every term).
-constexpr int kMisfitBlock = 256;
+// Curvatures enter the misfit rounded once to 2^-26 /mm (|value| < 2^27), so
+// sum (a - b)^2 = sum a^2 - 2 sum a b + sum b^2 exactly: a sliding sum of a^2
+// and one multiply-add per sample for the cross term.
+constexpr int kMisfitShift = 4;
 
-uint64_t misfit(const int32_t* kappa_f, const int32_t* kappa_t, int nk) {
-  uint64_t sum = 0;
-  for (int b = 0; b < kMaxTemplatePoints; b += kMisfitBlock) {
-    if (b >= nk) break;
-    const int end = nk - b < kMisfitBlock ? nk : b + kMisfitBlock;
-    uint64_t block = 0;
-    for (int i = b; i < end; ++i) {
-      const int64_t v = int64_t{kappa_f[i]} - kappa_t[i];
-      const uint64_t mag = static_cast<uint64_t>(v < 0 ? -v : v);
-      const uint64_t d = (mag + 8) >> 4;  // |shift_round(v, 4)|: ties away from zero
-      block += d * d;
-    }
-    sum = add_sat(sum, block);
+int32_t misfit_unit(int32_t kappa_raw) {
+  return static_cast<int32_t>(shift_round(kappa_raw, kMisfitShift));
+}
+
+int32_t max_abs(const int32_t* v, int n) {
+  int32_t m = 0;
+  for (int i = 0; i < kMaxTemplatePoints; ++i) {
+    if (i >= n) break;
+    const int32_t a = v[i] < 0 ? -v[i] : v[i];  // |v| < 2^27: no overflow
+    m = a > m ? a : m;
   }
-  return sum;
+  return m;
+}
+
+// sum_i a[i] b[i], i < n (<= kMaxTemplatePoints): one 32 x 32 -> 64
+// multiply-add each (SMLAL on Cortex-M4), four per step.
+int64_t dot(const int32_t* a, const int32_t* b, int n) {
+  const int count = n < kMaxTemplatePoints ? n : kMaxTemplatePoints;
+  int64_t s0 = 0, s1 = 0;
+  int i = 0;
+  for (; i + 4 <= count; i += 4) {
+    s0 += int64_t{a[i]} * b[i];
+    s1 += int64_t{a[i + 1]} * b[i + 1];
+    s0 += int64_t{a[i + 2]} * b[i + 2];
+    s1 += int64_t{a[i + 3]} * b[i + 3];
+  }
+  for (; i < count; ++i) s0 += int64_t{a[i]} * b[i];
+  return s0 + s1;
+}
+
+// The same sums term by term with saturation, for values too large for the
+// expansion to stay inside int64 (not a fiber: curvatures near 2 /mm).
+uint64_t misfit_direct(const int32_t* a, const int32_t* b, int n) {
+  uint64_t s = 0;
+  for (int i = 0; i < kMaxTemplatePoints; ++i) {
+    if (i >= n) break;
+    const int64_t d = int64_t{a[i]} - b[i];
+    s = add_sat(s, static_cast<uint64_t>(d * d));
+  }
+  return s;
 }
 
 Pos transformed(const RigidTransform& x, const Vec3P& p, int axis) {
@@ -88,8 +113,8 @@ struct FixedRegister {
   // Q8.23 for the curvature, and the Q15.16 copy for the rigid fits rounded
   // from it (knots stay exact).
   bool upsample(const Vec3P* points, int n, int m, int first, int last, Workspace* ws) const {
-    if (fh::upsample(points, n, m, ws->up_fine, kCurvatureFracBits - frac_bits, first, last,
-                     frac_bits) != UpsampleStatus::kOk) {
+    if (fh::upsample(points, n, m, ws->up_fine, &ws->spline, kCurvatureFracBits - frac_bits, first,
+                     last, frac_bits) != UpsampleStatus::kOk) {
       return false;
     }
     for (int i = 0; i < kMaxFiberUpsampled; ++i) {
@@ -103,11 +128,14 @@ struct FixedRegister {
     return true;
   }
 
+  // ws->kappa in the misfit's unit (2^-26 /mm).
   bool curvature(Workspace* ws, int first, int count) const {
     discrete_curvature(ws->up_fine + first, count, ws->kappa + first, kCurvatureFracBits);
     for (int i = 0; i < kMaxFiberUpsampled - 2; ++i) {
       if (i >= count - 2) break;
-      if (ws->kappa[first + i] < 0) return false;  // a side over 16 mm
+      const int32_t k = ws->kappa[first + i];
+      if (k < 0) return false;  // a side over 16 mm
+      ws->kappa[first + i] = misfit_unit(k);
     }
     return true;
   }
@@ -115,7 +143,7 @@ struct FixedRegister {
   static void load_template(const TunnelTableView& table, Workspace* ws) {
     for (int i = 0; i < kMaxTemplatePoints - 2; ++i) {
       if (i >= table.n_points - 2) break;
-      ws->template_kappa[i] = table.curvature_raw(i);
+      ws->template_kappa[i] = misfit_unit(table.curvature_raw(i));
     }
     for (int i = 0; i < kKabschMaxPoints; ++i) {  // the template, as Kabsch's target
       if (i >= table.n_points) break;
@@ -123,8 +151,34 @@ struct FixedRegister {
     }
   }
 
-  static Cost misfit(const Workspace& ws, int j, int nk) {
-    return fh::misfit(ws.kappa + j, ws.template_kappa, nk);
+  // cost[j] = sum_i (kappa[j + i] - template_kappa[i])^2, i < nk, j = first..last.
+  static void misfit(Workspace* ws, int first, int last, int nk) {
+    const int32_t* a = ws->kappa + first;
+    const int32_t* b = ws->template_kappa;
+    const int n_a = last - first + nk;  // curvatures read
+    const int64_t max_a = max_abs(a, n_a);
+    const int64_t max_b = max_abs(b, nk);
+    // Every partial sum of the expansion below 2^62 (n <= 2046 < 2^11).
+    const int64_t big = max_a > max_b ? max_a : max_b;
+    if (big >= (int64_t{1} << 25)) {
+      for (int j = first; j <= last; ++j) ws->cost[j] = misfit_direct(ws->kappa + j, b, nk);
+      return;
+    }
+    int64_t sum_bb = 0;
+    int64_t sum_aa = 0;  // over the window at j
+    for (int i = 0; i < kMaxTemplatePoints; ++i) {
+      if (i >= nk) break;
+      sum_bb += int64_t{b[i]} * b[i];
+      sum_aa += int64_t{a[i]} * a[i];
+    }
+    for (int j = 0; j < kMaxFiberUpsampled; ++j) {
+      if (j > last - first) break;
+      if (j > 0) {
+        sum_aa += int64_t{a[j + nk - 1]} * a[j + nk - 1] - int64_t{a[j - 1]} * a[j - 1];
+      }
+      const int64_t c = sum_aa - 2 * dot(a + j, b, nk) + sum_bb;
+      ws->cost[first + j] = static_cast<uint64_t>(c);  // a sum of squares: >= 0
+    }
   }
 
   bool fit(Workspace* ws, int j, int nt, RigidTransform* x, int64_t* ssr) const {

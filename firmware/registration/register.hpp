@@ -60,8 +60,11 @@ constexpr int kCurvatureFracBits = 23;
 struct RegisterWorkspace {
   Vec3P up[kMaxFiberUpsampled];       // Q15.16, for the rigid fits
   Vec3P up_fine[kMaxFiberUpsampled];  // Q8.23, for the curvature
-  int32_t kappa[kMaxFiberUpsampled];
-  uint64_t cost[kMaxFiberUpsampled];
+  int32_t kappa[kMaxFiberUpsampled];  // in the misfit's unit, 2^-26 /mm
+  union {  // the spline's scratch is done with before the misfit is written
+    uint64_t cost[kMaxFiberUpsampled];
+    UpsampleScratch spline;
+  };
   Vec3P segment_hub[kKabschMaxPoints];  // the template points
   int32_t template_kappa[kMaxTemplatePoints];  // the template curvature, decoded once
 };

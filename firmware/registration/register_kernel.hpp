@@ -8,7 +8,8 @@
 //   upsample(points, n, m, first, last, ws)  the x m spline (samples first..last)
 //   curvature(ws, first, count)              ws->kappa from the upsampled points
 //   load_template(table, ws)                 the template's curvature and points
-//   misfit(ws, j, nk)                        sum of squared curvature differences
+//   misfit(ws, first, last, nk)              ws->cost[first..last]: sums of squared
+//                                            curvature differences over nk samples
 //   fit(ws, j, nt, &transform, &ssr)         Kabsch of placement j and its residual
 // (each returns false where the input is refused). register.cpp's
 // FixedRegister is the firmware's; tests run a double policy on the same source.
@@ -64,9 +65,7 @@ RegistrationOf<typename P::Transform, typename P::Ssr> register_fiber_t(
     return out;
   }
   pol.load_template(table, ws);
-  for (int j = ext_lo; j <= ext_hi && j < kMaxFiberUpsampled; ++j) {
-    ws->cost[j] = pol.misfit(*ws, j, nt - 2);
-  }
+  pol.misfit(ws, ext_lo, ext_hi, nt - 2);
   // Relative minima inside [lo, hi] (<= both neighbours, < one); beyond the
   // fiber's ends the neighbour is +inf.
   int cand[kMaxCandidates];

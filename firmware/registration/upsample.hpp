@@ -29,8 +29,20 @@ enum class UpsampleStatus : uint8_t { kOk, kTooFewPoints, kTooManyPoints, kBadMu
 // first/last (inclusive, upsampled indices): evaluate only the samples of the
 // knot intervals that touch that range (-1/-1: all); others are left as they are.
 // in_frac_bits (16..24): the input's fraction bits (scales the second-difference bound).
+// Cost: one tridiagonal sweep per coordinate over all n knots, then per
+// evaluated sample one int64 combination and one 64 / 32 division. This form
+// keeps its 12 KB of scratch on the stack; the next takes it from the caller.
 [[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out,
                                       int extra_bits = 0, int first = -1, int last = -1,
                                       int in_frac_bits = 16);
+
+struct UpsampleScratch {  // the sweep's right-hand sides and second derivatives
+  int64_t d[kMaxSplineKnots];
+  int64_t dp[kMaxSplineKnots];
+  int64_t mm[kMaxSplineKnots];
+};
+[[nodiscard]] UpsampleStatus upsample(const Vec3P* points, int n, int m, Vec3P* out,
+                                      UpsampleScratch* scratch, int extra_bits = 0,
+                                      int first = -1, int last = -1, int in_frac_bits = 16);
 
 }  // namespace fh

@@ -78,12 +78,22 @@ struct FloatBishop {
     T x, y, z;
   };
   using Curv = T;  // 1/mm
+  using C = T;
   using R = T;
+  using P = T;
+  struct Split {
+    T c1, c2;
+    int n;
+    T h;
+  };
   T one() const { return T(1); }
-  T r(T k) const { return k; }
-  T half_sum(T x, T y) const { return (x + y) / T(2); }
-  T mul(T x, T y) const { return x * y; }
-  void arc(T t2, T* a, T* b) const {  // sin t / t and (1 - cos t) / t^2
+  T mean(T x, T y) const { return (x + y) / T(2); }
+  Split split(T c1, T c2) const { return {c1, c2, 1, T(1)}; }
+  T neg(T x) const { return -x; }
+  T scale(T x, T c) const { return x * c; }
+  // sin t / t, (1 - cos t) / t^2 and 1 - cos t for t^2 = c1^2 + c2^2.
+  void arc(T c1, T c2, T* a, T* b, T* bt2) const {
+    const T t2 = c1 * c1 + c2 * c2;
     const T t = std::sqrt(t2);
     if (t < T(1e-3)) {  // series: the closed forms cancel
       *a = T(1) - t2 / T(6) + t2 * t2 / T(120);
@@ -92,9 +102,11 @@ struct FloatBishop {
       *a = std::sin(t) / t;
       *b = (T(1) - std::cos(t)) / t2;
     }
+    *bt2 = *b * t2;
   }
-  T dot(T a0, T b0, T a1, T b1, T a2, T b2) const { return a0 * b0 + a1 * b1 + a2 * b2; }
-  T step(T a0, T b0, T a1, T b1, T a2, T b2) const { return dot(a0, b0, a1, b1, a2, b2); }
+  T dot2(T a0, T b0, T a1, T b1) const { return a0 * b0 + a1 * b1; }
+  T mac(T x, T a0, T b0, T a1, T b1) const { return x + a0 * b0 + a1 * b1; }
+  T step(T h, T a0, T b0, T a1, T b1) const { return h * (a0 * b0 + a1 * b1); }
   Point point(const T (&p)[3]) const { return {p[0], p[1], p[2]}; }
 };
 
@@ -184,13 +196,15 @@ struct FloatRegister {
     }
   }
 
-  static T misfit(const Workspace& ws, int j, int nk) {
-    T sum = T(0);
-    for (int i = 0; i < nk; ++i) {
-      const T e = ws.kappa[j + i] - ws.template_kappa[i];
-      sum += e * e;
+  static void misfit(Workspace* ws, int first, int last, int nk) {
+    for (int j = first; j <= last; ++j) {
+      T sum = T(0);
+      for (int i = 0; i < nk; ++i) {
+        const T e = ws->kappa[j + i] - ws->template_kappa[i];
+        sum += e * e;
+      }
+      ws->cost[j] = sum;
     }
-    return sum;
   }
 
   static bool fit(Workspace* ws, int j, int nt, Transform* x, T* ssr) {
@@ -225,7 +239,7 @@ struct FloatIk {
   using Pose = HandPoseT<K>;
   using Param = T;
   using Step = T;
-  using SegStep = T;
+  struct FiberIndex {};  // the nearest search is a plain scan
   struct Model {
     HandShapeT<K> shape;
     T dorsum_r[3][3];
@@ -249,11 +263,20 @@ struct FloatIk {
     T g[kIkMaxFree];
     T cost;
   };
-  struct Workspace {
-    Normal eq[2];
-    int hint[kLocators];
-    Pose pose;
+  struct Foot {
+    Vec point;
+    bool on_segment;
+    T tangent[3];
   };
+  struct Workspace {
+    Normal eq;
+    Pose pose;
+    Pose trial_pose;
+    Foot feet[2][kLocators];
+    int hint[kLocators];
+    FiberIndex index[5];
+  };
+  using Cost = T;
   using StepFn = bool (*)(const Normal&, int, int, const bool*, Workspace*, T*);
   static constexpr T kDistalPosition = T(0.1);                  // sqrt(1) x 0.1 cm/mm
   static constexpr T kSpline = T(0.070710678118654752);         // sqrt(0.5) x 0.1
@@ -277,39 +300,41 @@ struct FloatIk {
       ++n;
     }
   };
+  // The cost always; J^T r and J^T J into eq as need says (eq untouched for a cost).
   struct Accumulator {
     Normal* eq;
     const int8_t* slot;
+    IkNeed need;
+    T cost = T(0);
+    bool jacobian() const { return need != IkNeed::kCost; }
     void add(const Row& row) {
-      eq->cost += row.r * row.r;
+      cost += row.r * row.r;
+      if (need == IkNeed::kCost) return;
       for (int a = 0; a < row.n; ++a) {
         const int sa = slot[row.param[a]];
         if (sa < 0) continue;
         eq->g[sa] += row.j[a] * row.r;
-        for (int b = 0; b < row.n; ++b) {
+        for (int b = 0; need == IkNeed::kNormal && b < row.n; ++b) {
           const int sb = slot[row.param[b]];
           if (sb >= 0) eq->h[sa][sb] += row.j[a] * row.j[b];
         }
       }
     }
   };
-  struct Nearest {
-    Vec point;
-    bool on_segment;
-    T tangent[3];
-  };
-
   static void forward(const HandShapeT<K>& shape, const T (&theta)[kParameters], Pose* pose) {
     forward_t<K>(shape, theta, pose);
   }
-  static Accumulator accumulator(Normal* eq, const int8_t* slot, int n_free) {
-    for (int a = 0; a < n_free; ++a) {
-      for (int b = 0; b < n_free; ++b) eq->h[a][b] = T(0);
+  static Accumulator accumulator(Normal* eq, const int8_t* slot, int n_free, IkNeed need) {
+    for (int a = 0; need != IkNeed::kCost && a < n_free; ++a) {
+      for (int b = 0; need == IkNeed::kNormal && b < n_free; ++b) eq->h[a][b] = T(0);
       eq->g[a] = T(0);
     }
-    eq->cost = T(0);
-    return Accumulator{eq, slot};
+    return Accumulator{eq, slot, need};
   }
+  static void finish(Accumulator* acc) {
+    if (acc->need != IkNeed::kCost) acc->eq->cost = acc->cost;
+  }
+  static T cost(const Accumulator& acc) { return acc.cost; }
   static V3 lever(const Vec& a, const Vec& b) { return v(a) - v(b); }
   static int moving(int digit, int segment, int (&out)[kParameters]) {
     int n = 0;
@@ -358,7 +383,8 @@ struct FloatIk {
       acc->add(row);
     }
   }
-  static Nearest nearest(const Vec* pts, int n, const Vec& yv, T /*step*/, int* /*hint*/) {
+  static Foot nearest(const Vec* pts, int n, const Vec& yv, const FiberIndex& /*index*/,
+                      int* /*hint*/) {
     const V3 y = v(yv);
     int best_i = 0;
     T best = (v(pts[0]) - y).squaredNorm();
@@ -369,7 +395,7 @@ struct FloatIk {
         best_i = i;
       }
     }
-    Nearest out{pts[best_i], false, {T(0), T(0), T(0)}};
+    Foot out{pts[best_i], false, {T(0), T(0), T(0)}};
     for (int side = 0; side < 2; ++side) {
       const int a = side == 0 ? best_i - 1 : best_i;
       if (a < 0 || a + 1 >= n) continue;
@@ -435,20 +461,18 @@ struct FloatIk {
       acc->add(row);
     }
   }
-  static T longest_segment(const Vec* /*f*/, int /*n*/) { return T(0); }
+  static void index_fiber(const Vec* /*f*/, int /*n*/, FiberIndex* /*index*/) {}
   static T add(T theta, T step) { return theta + step; }
   static bool small(T step, bool /*angle*/) { return std::fabs(step) < T(1e-7); }
   static bool accept(T cost_new, T cost_old) { return cost_new <= cost_old; }
   static bool gradient_small(T g) { return std::fabs(g) < T(1e-10); }
   static T zero_len() { return T(0); }
-  static T rms(const Pose& pose, const Vec* f, int n, int d, T step) {
+  static T rms(const Pose& pose, const Foot* feet, const Vec* f, int n, int d) {
     T sum = (v(pose.locators[d]) - v(f[n - 1])).squaredNorm();
     int count = 1;
     for (int role = 0; role < (d == 0 ? 1 : 2); ++role) {
       const int l = role == 0 ? 5 + d : 10 + d - 1;
-      int hint = -1;
-      sum += (v(pose.locators[l]) - v(nearest(f, n, pose.locators[l], step, &hint).point))
-                 .squaredNorm();
+      sum += (v(pose.locators[l]) - v(feet[l].point)).squaredNorm();
       ++count;
     }
     return std::sqrt(sum / T(count));

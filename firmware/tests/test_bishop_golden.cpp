@@ -2,8 +2,10 @@
 // curvature samples: golden vectors from tools/goldens/make_goldens.py.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -119,6 +121,36 @@ TEST(Bishop, StraightAndCircleAndBadInput) {
             fh::BishopStatus::kTooFewSamples);
 }
 
+// Bends tighter than 16 mm radius are integrated in 2..16 substeps per sample
+// (every one with its own formats' bounds); each is still a circle, in any
+// plane, against the analytic one (points Q8.23).
+TEST(Bishop, TightCirclesAgreeWithTheAnalyticCircle) {
+  constexpr int n = 251;
+  std::vector<fh::Vec3P> out(n);
+  std::vector<int32_t> ka(n), kb(n);
+  for (double kappa : {0.05, 0.1, 0.2, 0.4, 0.9}) {
+    for (double phi : {0.0, 0.7, 2.0}) {  // the bend's direction in the N1-N2 plane
+      const int32_t k1 = static_cast<int32_t>(std::lround(std::ldexp(kappa * std::cos(phi), 30)));
+      const int32_t k2 = static_cast<int32_t>(std::lround(std::ldexp(kappa * std::sin(phi), 30)));
+      std::fill(ka.begin(), ka.end(), k1);
+      std::fill(kb.begin(), kb.end(), k2);
+      ASSERT_EQ(fh::integrate_bishop(ka.data(), kb.data(), n, out.data(), 23),
+                fh::BishopStatus::kOk);
+      const double k = std::hypot(std::ldexp(k1, -30), std::ldexp(k2, -30));
+      const double c = std::ldexp(k1, -30) / k, sn = std::ldexp(k2, -30) / k;
+      double worst = 0.0;
+      for (int i = 0; i < n; ++i) {
+        const double along = std::sin(k * i) / k, off = (1.0 - std::cos(k * i)) / k;
+        const fh::Vec3P& q = out[static_cast<size_t>(i)];
+        worst = std::fmax(worst, std::hypot(std::ldexp(q.x.raw, -23) - along,
+                                            std::ldexp(q.y.raw, -23) - off * c,
+                                            std::ldexp(q.z.raw, -23) - off * sn));
+      }
+      EXPECT_LE(worst, 2e-6) << "kappa " << kappa << " phi " << phi;
+    }
+  }
+}
+
 // Wavelengths (shape.bin) through the whole firmware shape stage, against the
 // reference's points for the same records (bishop.bin, same order).
 TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
@@ -131,6 +163,7 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
   ASSERT_EQ(n_shape, n_bishop);  // no reconstruction failed in the golden session
   auto ws = std::make_unique<fh::ShapeWorkspace>();
   double worst = 0.0;
+  int64_t worst_k_lsb[2] = {0, 0};  // all gratings read, some filled
   int filled = 0;
   for (int r = 0; r < n_shape; ++r) {
     (void)get<uint8_t>(ps);
@@ -145,7 +178,9 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
     ps += 3 * fh::gen::kGratings * 8 + fh::gen::kGratings;  // the per-grating answers
     (void)get<uint8_t>(pb);
     const int n = get<uint16_t>(pb);
-    pb += 8 * n;  // the rounded curvature
+    ASSERT_EQ(n, fh::gen::kShapePoints);
+    std::vector<int32_t> want_k(static_cast<size_t>(2 * n));  // the reference's, rounded
+    for (int32_t& v : want_k) v = get<int32_t>(pb);
     std::vector<double> want(static_cast<size_t>(3 * n));
     for (double& v : want) v = get<double>(pb);
     std::vector<fh::Vec3P> got(static_cast<size_t>(n));
@@ -154,6 +189,11 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
     bool any_missing = false;
     for (int k = 0; k < fh::gen::kGratings; ++k) any_missing |= ws->gratings.missing[k];
     filled += any_missing ? 1 : 0;
+    int64_t& worst_k = worst_k_lsb[any_missing ? 1 : 0];
+    for (int i = 0; i < n; ++i) {  // the 1 mm spline (and the fill), in LSB of Q1.30
+      worst_k = std::max(worst_k, std::abs(int64_t{ws->k1[i]} - want_k[static_cast<size_t>(i)]));
+      worst_k = std::max(worst_k, std::abs(int64_t{ws->k2[i]} - want_k[static_cast<size_t>(n + i)]));
+    }
     for (int i = 0; i < n; ++i) {
       const fh::Vec3P& q = got[static_cast<size_t>(i)];
       const double dx = q.x.raw / 65536.0 - want[static_cast<size_t>(3 * i)];
@@ -163,8 +203,12 @@ TEST(ShapeGolden, WavelengthsToPointsAgreeWithTheFloatReference) {
     }
   }
   RecordProperty("point_max_diff_mm", std::to_string(worst * 1e6) + "e-6");
+  RecordProperty("curvature_max_diff_lsb", std::to_string(worst_k_lsb[0]));
+  RecordProperty("filled_curvature_max_diff_lsb", std::to_string(worst_k_lsb[1]));
   RecordProperty("records_with_filled_gratings", filled);
   EXPECT_LE(worst, 1e-3);
+  EXPECT_LE(worst_k_lsb[0], 4);  // the rounded tables and sweep: a few 2^-30 /mm
+  EXPECT_LE(worst_k_lsb[1], 64);  // and the fill's rounding, extrapolated
   EXPECT_GT(filled, 0);  // the goldens include frames with lost peaks
 }
 

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "numerics/fixed_math.hpp"
 #include "registration/curvature.hpp"
 #include "registration/tunnel_table.hpp"
 #include "tests/golden_io.hpp"
@@ -97,6 +98,34 @@ TEST(Curvature, ReproducesTheTunnelTables) {
     EXPECT_LT(worst, 3e-4) << digit;
     RecordProperty(std::string(digit) + "_table_curvature_diff_per_mm", std::to_string(worst));
   }
+}
+
+// The curvature's exact floors without 64-bit division (fixed_math.hpp), against
+// the compiler's 64-bit division and isqrt64 over random and edge inputs.
+TEST(Curvature, DivisionAndRootHelpersAreExactFloors) {
+  std::mt19937_64 rng(13);
+  long wrong = 0;
+  for (int i = 0; i < 2000000; ++i) {
+    const uint64_t n = rng() >> (rng() % 64);
+    wrong += fh::isqrt64_nodiv(n) != fh::isqrt64(n) ? 1 : 0;
+    uint32_t d = static_cast<uint32_t>(rng() >> (32 + rng() % 32));
+    d = d == 0 ? 1 : d;
+    const uint64_t num = ((rng() % d) << 32) | (rng() & 0xFFFFFFFFU);  // quotient < 2^32
+    wrong += fh::div64_32(num, d) != num / d ? 1 : 0;
+  }
+  for (uint64_t r = 1; r < (uint64_t{1} << 32); r += 65521) {  // around perfect squares
+    for (uint64_t n : {r * r - 1, r * r, r * r + 1}) wrong += fh::isqrt64_nodiv(n) != fh::isqrt64(n) ? 1 : 0;
+  }
+  for (uint64_t n : {uint64_t{0}, uint64_t{1}, ~uint64_t{0}, ~uint64_t{0} - 1, uint64_t{1} << 62}) {
+    wrong += fh::isqrt64_nodiv(n) != fh::isqrt64(n) ? 1 : 0;
+  }
+  const uint32_t ds[] = {1U, 2U, 0xFFFFU, 0x10000U, 0x80000000U, 0xFFFFFFFFU};
+  for (uint32_t d : ds) {
+    const uint64_t top = uint64_t{d} * 0xFFFFFFFFULL + (d - 1);  // the largest n with n / d < 2^32
+    wrong += fh::div64_32(top, d) != top / d ? 1 : 0;
+    wrong += fh::div64_32(0, d) != 0 ? 1 : 0;
+  }
+  EXPECT_EQ(wrong, 0);
 }
 
 }  // namespace

@@ -31,6 +31,21 @@ TEST(ShiftRound, MatchesExactRoundingIncludingTies) {
             std::numeric_limits<int64_t>::min() / 32);
 }
 
+TEST(ShiftRoundUp, MatchesExactRoundingWithTiesUp) {
+  std::mt19937_64 rng(2);
+  for (int s = 1; s <= 61; ++s) {
+    for (int i = 0; i < 2000; ++i) {
+      const int64_t v = static_cast<int64_t>(rng() >> 2) * ((i & 1) ? -1 : 1);  // |v| < 2^62
+      const long double want = std::floor(std::ldexp(static_cast<long double>(v), -s) + 0.5L);
+      EXPECT_EQ(static_cast<long double>(fh::shift_round_up(v, s)), want) << v << " >> " << s;
+    }
+  }
+  EXPECT_EQ(fh::shift_round_up(3, 1), 2);    // 1.5 -> 2
+  EXPECT_EQ(fh::shift_round_up(-3, 1), -1);  // -1.5 -> -1 (towards +infinity)
+  EXPECT_EQ(fh::shift_round_up(-1, 1), 0);   // -0.5 -> 0
+  EXPECT_EQ(fh::shift_round_up(-(int64_t{1} << 62) + 1, 61), -2);
+}
+
 TEST(Q, SaturatesInsteadOfWrapping) {
   using fh::Pos;
   EXPECT_EQ((Pos::max() + Pos::from_raw(1)).raw, Pos::max().raw);

@@ -81,7 +81,7 @@ TEST(IkGolden, GradientIsTheDerivativeOfTheObjective) {
     }
     fh::ik_objective(g.model, rec.fibers, theta, prev, &ws);
     int64_t grad[fh::kIkMaxFree];
-    for (int i = 0; i < fh::kIkMaxFree; ++i) grad[i] = ws.eq[0].g[i];
+    for (int i = 0; i < fh::kIkMaxFree; ++i) grad[i] = ws.eq.g[i];
     fh::FreeSet fs;
     fh::select_free(rec.fibers, &fs);
     for (int i = 0; i < fs.n; ++i) {

@@ -101,6 +101,16 @@ TEST(Register, FindsTheTunnelOfEveryDigitInARandomFrame) {
       EXPECT_EQ(fh::test::g_allocations, before);
       ASSERT_EQ(r.status, fh::RegisterStatus::kOk) << digit << " " << fh::to_string(r.status);
       EXPECT_LE(std::abs(r.start_index - m * j0), 1) << digit << " j0 " << j0;
+      // The misfit's expansion (sliding sum a^2, cross term, sum b^2) equals
+      // the sum of squared differences term by term.
+      for (int j = r.lo; j <= r.hi; ++j) {
+        int64_t direct = 0;
+        for (int i = 0; i < t.n_points - 2; ++i) {
+          const int64_t d = int64_t{ws->kappa[j + i]} - ws->template_kappa[i];
+          direct += d * d;
+        }
+        ASSERT_EQ(ws->cost[j], static_cast<uint64_t>(direct)) << digit << " j " << j;
+      }
       // Over the tunnel, where the synthetic fiber is exact, the registered fiber
       // lies on the tunnel (a slide of one upsampled sample moves it ~0.1 mm).
       std::vector<fh::Vec3P> back(251);
@@ -116,6 +126,33 @@ TEST(Register, FindsTheTunnelOfEveryDigitInARandomFrame) {
       }
       EXPECT_LT(worst, 0.35) << digit << " j0 " << j0;
     }
+  }
+}
+
+TEST(Register, TightBendsTakeTheTermByTermMisfit) {
+  // A 1.5 mm radius coil (curvature 0.67 /mm) is beyond the expansion's range
+  // (0.5 /mm); the saturating term-by-term sums give the same costs.
+  auto ws = std::make_unique<fh::RegisterWorkspace>();
+  const std::vector<uint8_t> bytes = golden("ring");
+  fh::TunnelTableView t;
+  ASSERT_EQ(fh::parse_tunnel_table(bytes.data(), bytes.size(), &t), fh::TableStatus::kOk);
+  std::vector<fh::Vec3P> pts(251);
+  for (int i = 0; i < 251; ++i) {
+    const double a = i / 1.5;  // 1 mm steps on a 1.5 mm circle, rising 0.2 mm a turn
+    pts[static_cast<size_t>(i)] = {fh::Pos{static_cast<int32_t>(std::lround(1.5 * std::cos(a) * 65536))},
+                                   fh::Pos{static_cast<int32_t>(std::lround(1.5 * std::sin(a) * 65536))},
+                                   fh::Pos{static_cast<int32_t>(std::lround(0.03 * i * 65536))}};
+  }
+  const fh::Registration r = fh::register_fiber(pts.data(), 251, t, -1, -1, ws.get());
+  ASSERT_EQ(r.status, fh::RegisterStatus::kOk) << fh::to_string(r.status);
+  EXPECT_GT(ws->kappa[r.lo], 1 << 25);
+  for (int j = r.lo; j <= r.hi; ++j) {
+    int64_t direct = 0;
+    for (int i = 0; i < t.n_points - 2; ++i) {
+      const int64_t d = int64_t{ws->kappa[j + i]} - ws->template_kappa[i];
+      direct += d * d;
+    }
+    ASSERT_EQ(ws->cost[j], static_cast<uint64_t>(direct)) << " j " << j;
   }
 }
 

@@ -71,7 +71,7 @@ TEST(RegisterGolden, AgreesWithTheFloatReference) {
                             (!ref_ok || dr.start_index == ref_start) ? 1 : 0;
     fixed_double_agree += dr.start_index == got.start_index ? 1 : 0;
     if (ok && dr.status == fh::RegisterStatus::kOk) {
-      for (int j = got.lo; j <= got.hi; ++j) {  // fixed misfit: differences at 2^-26 /mm
+      for (int j = got.lo; j <= got.hi; ++j) {  // fixed misfit: curvatures at 2^-26 /mm
         const double fixed = std::ldexp(static_cast<double>(ws->cost[j]), -52);
         misfit_rel_worst = std::fmax(misfit_rel_worst, std::fabs(fixed - dws.cost[j]) / dws.cost[j]);
       }

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <memory>
 #include <random>
 #include <vector>
 
@@ -120,6 +121,44 @@ TEST(Upsample, MatchesADenseDoubleSolveOnFiberLikeCurves) {
   }
   RecordProperty("max_diff_lsb", std::to_string(worst));
   EXPECT_LE(worst, 1.0);  // raw LSB of Q15.16
+}
+
+TEST(Upsample, EveryMultiplierAndExtraBitsMatchTheDoubleSolve) {
+  // Each multiplier has its own denominator 6 m^3 2^(10 - extra bits), divided
+  // as a shift and a 64 / 32 division; the caller's scratch gives the same samples.
+  std::mt19937_64 rng(14);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  auto scratch = std::make_unique<fh::UpsampleScratch>();
+  for (int m = 1; m <= fh::kMaxMultiplier; ++m) {
+    for (int extra : {0, 3, 7}) {
+      const int n = 30 + 7 * m;
+      std::vector<double> ys[3];
+      Points p;
+      for (int i = 0; i < n; ++i) {
+        const double q[3] = {20.0 * std::cos(i / 15.0) + u(rng) * 0.1, 20.0 * std::sin(i / 15.0),
+                             0.3 * i};
+        p.push_back({fh::Pos{raw(q[0] * 65536)}, fh::Pos{raw(q[1] * 65536)},
+                     fh::Pos{raw(q[2] * 65536)}});
+        ys[0].push_back(p.back().x.raw);
+        ys[1].push_back(p.back().y.raw);
+        ys[2].push_back(p.back().z.raw);
+      }
+      Points out(static_cast<size_t>((n - 1) * m + 1)), again(out.size());
+      ASSERT_EQ(fh::upsample(p.data(), n, m, out.data(), extra), fh::UpsampleStatus::kOk);
+      ASSERT_EQ(fh::upsample(p.data(), n, m, again.data(), scratch.get(), extra),
+                fh::UpsampleStatus::kOk);
+      double worst = 0.0;
+      for (int a = 0; a < 3; ++a) {
+        const std::vector<double> want = spline_double(ys[a], m);
+        for (size_t j = 0; j < out.size(); ++j) {
+          const int32_t got = a == 0 ? out[j].x.raw : (a == 1 ? out[j].y.raw : out[j].z.raw);
+          worst = std::fmax(worst, std::fabs(got - std::ldexp(want[j], extra)));
+          EXPECT_EQ(got, a == 0 ? again[j].x.raw : (a == 1 ? again[j].y.raw : again[j].z.raw));
+        }
+      }
+      EXPECT_LE(worst, 1.0) << "m " << m << " extra bits " << extra;
+    }
+  }
 }
 
 TEST(Upsample, TheLargestAcceptedKinkAtQ8_23StaysExact) {
