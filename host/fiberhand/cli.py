@@ -15,6 +15,10 @@
     fiberhand can-bridge --port URL [--session SESSION.mcap] [--interface I] [--channel C] ...
     fiberhand can-monitor [--interface I] [--channel C] [--count N] [--output POSES.jsonl] ...
                      (fiberhand/canbridge/commands.py)
+    fiberhand calibrate factory --glove SESSION.mcap --mocap CAPTURE.c3d|.csv --glove-id ID
+                     --out CALIB.pb [--marker-set FILE] [--station-id ID] [--limits ...]
+    fiberhand calibrate transfer --calibration CALIB.pb --glove OTHER.mcap --mocap OTHER.c3d
+                     (fiberhand/station/commands.py)
 
 User errors (a bad glove file, bad values, an unwritable directory) print
 one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
@@ -573,6 +577,9 @@ def build_parser() -> argparse.ArgumentParser:
     from fiberhand.canbridge.commands import add_commands as add_can_commands
 
     add_can_commands(sub)
+    from fiberhand.station.commands import add_commands as add_calibrate_commands
+
+    add_calibrate_commands(sub)
     return parser
 
 

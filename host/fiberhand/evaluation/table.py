@@ -2,7 +2,8 @@
 
 Cells: condition ("base": the glove's nominal tunnel tables; "aligned":
 after the mocap-aided tunnel alignment; "firmware": the x86 firmware build
-on the aligned tables) x phase ("range_of_motion",
+on the aligned tables; "transferred": registered with a tunnel alignment
+estimated on another session) x phase ("range_of_motion",
 "manipulation"). Each metric is the mean over the frames where it is
 defined: a frame's fiber-to-marker / MKPE / F.MKPE when at least one digit
 was valid, a finger's F.MKPE over the frames where all that finger's markers
@@ -23,9 +24,10 @@ from numpy.typing import ArrayLike
 from fiberhand.evaluation.metrics import FiberToMarker, KeypointErrors
 from fiberhand.handmodel import DIGITS
 
-CONDITIONS: tuple[str, ...] = ("base", "aligned", "firmware")
+CONDITIONS: tuple[str, ...] = ("base", "aligned", "firmware", "transferred")
 PHASES: tuple[str, ...] = ("range_of_motion", "manipulation")
-CONDITION_TITLES = {"base": "Base", "aligned": "Tunnel Aligned", "firmware": "Firmware (x86)"}
+CONDITION_TITLES = {"base": "Base", "aligned": "Tunnel Aligned", "firmware": "Firmware (x86)",
+                    "transferred": "Transferred"}
 PHASE_TITLES = {"range_of_motion": "Range of Motion", "manipulation": "Manipulation"}
 
 

@@ -1,0 +1,568 @@
+"""The station's two jobs: factory calibration from one session, and its transfer to another.
+
+`prepare_session` (ingest; decisions only, the kernels are elsewhere):
+
+1. the glove recording (MCAP: only its wavelength frames are used) and the
+   capture (`read_capture`: C3D or Motive CSV, lab frame), the capture's
+   labels through the marker set (`MarkerSet.select`), the hub geometry
+   (`check_hub_geometry`: units, handedness);
+2. registration of every glove frame on the glove's nominal tunnels
+   (`register_session`), for the clock and the "before" figures;
+3. the clock (`estimate_offset`: fiber bend vs loop-marker angle, shared
+   or cross-correlated) and the markers on the glove's timestamps;
+4. the range-of-motion frames (`select_range_of_motion`) and the up axis
+   judged on them (`check_up_axis`);
+5. the mocap reference of those frames (`session_reference`).
+
+`factory_calibration`: base condition (nominal tunnels, as stored on the
+device) -> `estimate_tunnel_alignment` from every `ALIGNMENT_STRIDE`-th
+frame -> per-tunnel limits (a tunnel whose correction exceeds them keeps
+its CAD shape, as in the demo) -> aligned condition (re-registered on the
+aligned tables) -> Table I/II -> pass/fail against `StationLimits` -> the
+`CalibrationRecord` (only when it passes). `write_factory_outputs` then
+writes CALIB.pb (atomically, only on a pass) and appends the station log.
+
+`transfer_calibration`: the same ingest on another session; the session's
+own alignment and the calibration's tunnels, each re-registered and
+scored; the F.MKPE difference between them.
+
+Every figure is over the range-of-motion frames with a mocap reference; the
+tables hold the RoM column (the station has no manipulation phase).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from fiberhand.alignment import AlignmentFrame, TunnelAlignment, estimate_tunnel_alignment
+from fiberhand.device.calibration import Provenance, calibration_record
+from fiberhand.evaluation import (
+    MARKER_SET,
+    EvaluationTable,
+    SessionReference,
+    SessionScores,
+    apply_rigid,
+    hub_alignment,
+    score_session,
+    session_reference,
+)
+from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
+from fiberhand.handmodel import HandShape, scale_hand
+from fiberhand.recording import Session, read_session
+from fiberhand.reference import calibrate_placement, register_session, solve_session
+from fiberhand.reference.session import RegisteredSession
+from fiberhand.registration import TunnelTable, build_tunnel_tables
+from fiberhand.station.capture import (
+    AxisCheck,
+    Capture,
+    check_hub_geometry,
+    check_up_axis,
+    read_capture,
+)
+from fiberhand.station.markerset import load_marker_set
+from fiberhand.station.phase import PhaseSelection, check_phase_metadata, select_range_of_motion
+from fiberhand.station.timesync import (
+    SyncMode,
+    TimeSync,
+    estimate_offset,
+    glove_bend,
+    mocap_bend,
+    resample_markers,
+)
+
+FloatArray = NDArray[np.float64]
+#: progress(stage label, done, total)
+Progress = Callable[[str, int, int], None]
+PHASE = "range_of_motion"
+#: Every k-th range-of-motion frame enters the alignment (as the demo).
+ALIGNMENT_STRIDE = 4
+_DISTAL = [list(MARKER_SET).index(f"{d}_distal") for d in DIGITS]
+_INTERMEDIATE = [list(MARKER_SET).index(f"{d}_intermediate") for d in DIGITS]
+#: The thumb has no proximal loop: its metacarpal marker stands in (time alignment only).
+_PROXIMAL = [list(MARKER_SET).index("thumb_metacarpal" if d == "thumb" else f"{d}_proximal")
+             for d in DIGITS]
+
+
+class StationError(ValueError):
+    """Input the station cannot calibrate from; nothing is written."""
+
+
+@dataclass(frozen=True)
+class StationLimits:
+    """What a station accepts. Tunnel limits decide per tunnel whether its correction is
+    applied; the others decide whether the calibration passes."""
+
+    tunnel_rotation_deg: float = 3.0
+    tunnel_displacement_mm: float = 3.0  # largest move of the tunnel's points
+    max_rejected_tunnels: int = 5  # tunnels beyond the tunnel limits (kept at CAD)
+    max_fmkpe_mm: float = 30.0  # F.MKPE after alignment
+    max_fiber_to_marker_mm: float = 20.0  # fiber-to-marker after alignment
+    max_fmkpe_increase_mm: float = 0.5  # after minus before
+    min_scored_frames: int = 30
+
+    @classmethod
+    def parse(cls, items: Sequence[str]) -> StationLimits:
+        """From ``NAME=VALUE`` strings; `StationError` names a bad one."""
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        values: dict[str, Any] = {}
+        for item in items:
+            name, sep, text = item.partition("=")
+            if not sep or name not in names:
+                raise StationError(f"limit {item!r}: expected NAME=VALUE with NAME one of "
+                                   f"{', '.join(names)}")
+            try:
+                values[name] = int(text) if names[name].type in (int, "int") else float(text)
+            except ValueError:
+                raise StationError(f"limit {name}: {text!r} is not a number") from None
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class StationInput:
+    """A session ready to score: what `prepare_session` found."""
+
+    glove_path: Path
+    capture: Capture
+    session: Session  # markers replaced by the capture's, on glove timestamps, RoM only
+    glove: Glove
+    shape: HandShape
+    sync: TimeSync
+    rom: PhaseSelection
+    axes: AxisCheck
+    reference: SessionReference
+    rom_mask: NDArray[np.bool_]  # (T,) on the session's time axis: RoM glove frames
+    marker_set: str
+
+    def describe(self) -> dict[str, Any]:
+        return {"glove": str(self.glove_path), "mocap": str(self.capture.path),
+                "mocap_format": self.capture.format, "up_axis": self.capture.up,
+                "marker_set": self.marker_set, "time_sync": self.sync.as_dict(),
+                "range_of_motion": self.rom.as_dict(), "axes": self.axes.as_dict(),
+                "capture_notes": list(self.capture.notes),
+                "reference_frames": int(self.reference.t_ns.size)}
+
+
+@dataclass(frozen=True)
+class ConditionRun:
+    """One set of tunnel tables over the RoM frames: registered, posed, scored."""
+
+    registered: RegisteredSession
+    placement: HubPlacement
+    scores: SessionScores
+
+    def mean(self, name: str) -> float:
+        v = getattr(self.scores, name)
+        return float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+
+
+def _ticker(progress: Progress | None, label: str, total: int) -> Callable[[int], None] | None:
+    if progress is None:
+        return None
+    return lambda done: progress(label, done, total)
+
+
+def as_stored(tables: Mapping[str, TunnelTable]) -> dict[str, TunnelTable]:
+    """The tables as the device gets them (quantised FHTT bytes and back)."""
+    return {d: TunnelTable.from_bytes(t.to_bytes()) for d, t in tables.items()}
+
+
+def prepare_session(glove_path: str | os.PathLike[str], capture_path: str | os.PathLike[str], *,
+                    marker_set: str | os.PathLike[str] | None = None, up: str | None = None,
+                    sync: SyncMode = "auto", multiplier: int = 3,
+                    progress: Progress | None = None) -> StationInput:
+    """Ingest one session (module docstring, steps 1-5). Raises `StationError` and the
+    readers' format errors (all ValueError) with messages naming the file."""
+    gpath = Path(glove_path)
+    if not gpath.is_file():
+        raise FileNotFoundError(f"{gpath}: no such glove recording")
+    session = read_session(gpath)
+    meta = session.metadata
+    glove = load_glove(handedness=meta.handedness)
+    if meta.glove_checksum and meta.glove_checksum != glove.checksum:
+        raise StationError(f"{gpath.name} was recorded with glove description "
+                           f"{meta.glove_description_version} ({meta.glove_checksum[:12]}), "
+                           f"not the station's {glove.version} ({glove.checksum[:12]})")
+    g_frames = np.flatnonzero(session.has_wavelengths)
+    if g_frames.size < 2:
+        raise StationError(f"{gpath.name}: no glove wavelength frames")
+    capture = read_capture(capture_path, up)
+    mset = load_marker_set(marker_set, glove)
+    hand, hub = mset.select(capture.names, capture.markers_mm, capture.path.name)
+    scale, rms = check_hub_geometry(capture, hub, glove)
+    check_phase_metadata(meta.phase, gpath.name)  # before the slow part
+
+    tables = as_stored(build_tunnel_tables(glove, multiplier))
+    full = register_session(session, glove.fiber, tables,
+                            progress=_ticker(progress, "register (nominal tunnels)",
+                                             g_frames.size))
+    rate = meta.rate_hz
+    ts = estimate_offset(glove_bend(full.t_ns, full.fibers_mm, full.ok, rate,
+                                    glove.fiber.spacing_mm),
+                         mocap_bend(capture.t_ns, hand[:, _DISTAL], hand[:, _INTERMEDIATE],
+                                    hand[:, _PROXIMAL], rate), rate, sync)
+    t_g = session.t_ns[g_frames]
+    hand_g = resample_markers(capture.t_ns, hand, t_g, ts.offset_ns)
+    hub_g = resample_markers(capture.t_ns, hub, t_g, ts.offset_ns)
+
+    distal_hub = np.full((t_g.size, len(DIGITS), 3), np.nan)
+    for g in range(t_g.size):
+        al = hub_alignment(glove.hub.markers_mm, hub_g[g])
+        if al is not None:
+            distal_hub[g] = apply_rigid(al.rotation, al.translation_mm, hand_g[g, _DISTAL])
+    with warnings.catch_warnings():  # frames without a hub marker: "mean of empty slice"
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = np.nanmean(hub_g, axis=1)
+    rom = select_range_of_motion(meta.phase, t_g / 1e9, centre, distal_hub, gpath.name)
+    normal = check_up_axis(capture, hub_g, glove, rom.frames)
+    axes = AxisCheck(scale, rms, normal,
+                     float(np.degrees(np.arccos(np.clip(normal[2], -1.0, 1.0)))),
+                     int(rom.frames.size))
+
+    rom_mask = np.zeros(session.n_frames, dtype=bool)
+    rom_mask[g_frames[rom.frames]] = True
+    markers = np.full((session.n_frames, len(MARKER_SET) + hub.shape[1], 3), np.nan)
+    markers[g_frames] = np.concatenate([hand_g, hub_g], axis=1)
+    seen = rom_mask & np.any(np.all(np.isfinite(markers), axis=2), axis=1)
+    names = (*MARKER_SET, *glove.hub.marker_names)
+    station_session = dataclasses.replace(
+        session, metadata=dataclasses.replace(meta, marker_names=names),
+        markers_mm=markers, has_markers=seen)
+    shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
+    ref = session_reference(station_session, glove, shape,
+                            progress=_ticker(progress, "mocap reference (marker fit)",
+                                             int(seen.sum())))
+    if ref.t_ns.size == 0:
+        raise StationError(f"{capture.path.name}: no range-of-motion frame has markers on the "
+                           "glove's clock")
+    return StationInput(gpath, capture, station_session, glove, shape, ts, rom, axes, ref,
+                        rom_mask, mset.path.name)
+
+
+def run_condition(inp: StationInput, tables: Mapping[str, TunnelTable], label: str,
+                  progress: Progress | None = None) -> ConditionRun:
+    """Register the RoM frames on ``tables``, self-calibrate the hub seat, solve, score."""
+    rom_only = dataclasses.replace(inp.session, has_wavelengths=inp.session.has_wavelengths
+                                   & inp.rom_mask)
+    n = int(rom_only.has_wavelengths.sum())
+    reg = register_session(rom_only, inp.glove.fiber, tables,
+                           progress=_ticker(progress, f"register ({label})", n))
+    placement = calibrate_placement(reg, inp.shape, inp.glove.hub.placement)
+    posed = solve_session(reg, inp.shape, placement,
+                          progress=_ticker(progress, f"IK ({label})", n))
+    scores = score_session(inp.reference, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
+    return ConditionRun(reg, placement, scores)
+
+
+def _alignment_frames(run: ConditionRun, ref: SessionReference) -> list[AlignmentFrame]:
+    where = {int(t): j for j, t in enumerate(ref.t_ns)}
+    reg = run.registered
+    frames = []
+    for g in range(0, reg.t_ns.size, ALIGNMENT_STRIDE):
+        j = where.get(int(reg.t_ns[g]))
+        if j is None or ref.references[j].status == "no_alignment":
+            continue
+        frames.append(AlignmentFrame(fibers=reg.frame(g), markers=dict(
+            zip(DIGITS, ref.references[j].on_fiber, strict=True))))
+    return frames
+
+
+def _at_tunnel(glove: Glove, digit: str, r: FloatArray, t: FloatArray) -> tuple[float, float]:
+    """(rotation deg, largest move mm of the tunnel's points) of a correction."""
+    pts = glove.tunnel(digit).points_mm
+    moved = np.linalg.norm(pts @ (r - np.eye(3)).T + t, axis=1)
+    return float(np.degrees(Rotation.from_matrix(r).magnitude())), float(moved.max())
+
+
+def estimate_alignment(inp: StationInput, base: ConditionRun, limits: StationLimits,
+                       scope: Literal["digit", "glove"] = "digit"
+                       ) -> tuple[TunnelAlignment, dict[str, Any]]:
+    """The tunnel alignment from the base run, and per digit its size and whether it applies."""
+    frames = _alignment_frames(base, inp.reference)
+    try:
+        alignment = estimate_tunnel_alignment(frames, DIGITS, scope=scope)
+    except ValueError as exc:
+        raise StationError(f"{inp.glove_path.name}: {exc}") from None
+    per_digit = {}
+    for d, (r, t) in alignment.transforms.items():
+        rot, disp = _at_tunnel(inp.glove, d, r, t)
+        per_digit[d] = {"rotation_deg": rot, "displacement_mm": disp,
+                        "applied": rot <= limits.tunnel_rotation_deg
+                        and disp <= limits.tunnel_displacement_mm}
+    return alignment, {"scope": scope, "frames": len(frames),
+                       "rms_before_mm": alignment.rms_before_mm,
+                       "rms_after_mm": alignment.rms_after_mm, "n_pairs": alignment.n_pairs,
+                       "n_rejected": alignment.n_rejected, "per_digit": per_digit}
+
+
+def _aligned_tables(glove: Glove, alignment: TunnelAlignment, summary: Mapping[str, Any],
+                    multiplier: int) -> dict[str, TunnelTable]:
+    applied = {d: tr for d, tr in alignment.transforms.items()
+               if summary["per_digit"][d]["applied"]}
+    return as_stored(build_tunnel_tables(glove, multiplier, alignment=applied))
+
+
+def _table(runs: Mapping[str, ConditionRun]) -> EvaluationTable:
+    table = EvaluationTable()
+    for condition, run in runs.items():
+        s = run.scores
+        for g in range(s.t_ns.size):
+            table.add(condition, PHASE, s.fiber_to_marker_mm[g], s.mkpe_mm[g], s.fmkpe_mm[g],
+                      s.per_finger_tip_mm[g])
+    return table
+
+
+def _figures(run: ConditionRun) -> dict[str, Any]:
+    s = run.scores
+    tips = {d: (float(np.nanmean(s.per_finger_tip_mm[:, i]))
+                if np.isfinite(s.per_finger_tip_mm[:, i]).any() else None)
+            for i, d in enumerate(DIGITS)}
+    return {"fiber_to_marker_mm": _finite(run.mean("fiber_to_marker_mm")),
+            "mkpe_mm": _finite(run.mean("mkpe_mm")), "fmkpe_mm": _finite(run.mean("fmkpe_mm")),
+            "per_finger_fmkpe_mm": tips,
+            "scored_frames": int(np.isfinite(s.fmkpe_mm).sum()),
+            "registered_fraction": float(run.registered.ok.mean())}
+
+
+def _finite(v: float) -> float | None:
+    return v if np.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class FactoryResult:
+    passed: bool
+    failures: tuple[str, ...]  # the limits not met, in words
+    record: bytes | None  # the CalibrationRecord; None when the calibration failed
+    calibration_id: str | None  # SHA-256 hex of ``record``
+    glove_id: str
+    station_id: str
+    summary: dict[str, Any]  # JSON-ready: inputs, sync, alignment, before/after, limits
+    tables: str  # Table I and II text
+    runs: Mapping[str, ConditionRun] = field(repr=False, default_factory=dict)
+
+
+def factory_calibration(glove_path: str | os.PathLike[str],
+                        capture_path: str | os.PathLike[str], *, glove_id: str,
+                        station_id: str = "", marker_set: str | os.PathLike[str] | None = None,
+                        up: str | None = None, sync: SyncMode = "auto",
+                        limits: StationLimits | None = None, multiplier: int = 3,
+                        scope: Literal["digit", "glove"] = "digit",
+                        progress: Progress | None = None) -> FactoryResult:
+    """The factory calibration of one glove from one session (module docstring). No I/O
+    beyond reading the inputs; `write_factory_outputs` writes. Raises `StationError` (and
+    the readers' errors) on bad input; a calibration that fails its limits is a result."""
+    lim = limits or StationLimits()
+    from fiberhand.device.calibration import glove_id_bytes
+
+    glove_id_bytes(glove_id)  # a bad id fails before the work
+    started = time.perf_counter()
+    inp = prepare_session(glove_path, capture_path, marker_set=marker_set, up=up, sync=sync,
+                          multiplier=multiplier, progress=progress)
+    base = run_condition(inp, as_stored(build_tunnel_tables(inp.glove, multiplier)), "base",
+                         progress)
+    alignment, align_summary = estimate_alignment(inp, base, lim, scope)
+    aligned_tables = _aligned_tables(inp.glove, alignment, align_summary, multiplier)
+    aligned = run_condition(inp, aligned_tables, "aligned", progress)
+    runs = {"base": base, "aligned": aligned}
+    before, after = _figures(base), _figures(aligned)
+
+    rejected = [d for d, v in align_summary["per_digit"].items() if not v["applied"]]
+    failures = []
+    checks = [
+        (after["scored_frames"] >= lim.min_scored_frames,
+         f"{after['scored_frames']} scored frames < min_scored_frames {lim.min_scored_frames}"),
+        (len(rejected) <= lim.max_rejected_tunnels,
+         f"{len(rejected)} tunnels beyond the tunnel limits ({', '.join(rejected)}) > "
+         f"max_rejected_tunnels {lim.max_rejected_tunnels}"),
+    ]
+    for key, name in (("fmkpe_mm", "max_fmkpe_mm"),
+                      ("fiber_to_marker_mm", "max_fiber_to_marker_mm")):
+        value = after[key]
+        checks.append((value is not None and value <= getattr(lim, name),
+                       f"{key} after alignment {_fmt(value)} mm > {name} "
+                       f"{getattr(lim, name):g} mm"))
+    if before["fmkpe_mm"] is not None and after["fmkpe_mm"] is not None:
+        rise = after["fmkpe_mm"] - before["fmkpe_mm"]
+        checks.append((rise <= lim.max_fmkpe_increase_mm,
+                       f"F.MKPE rose by {rise:.2f} mm > max_fmkpe_increase_mm "
+                       f"{lim.max_fmkpe_increase_mm:g} mm"))
+    failures = [text for ok, text in checks if not ok]
+    passed = not failures
+
+    applied = [v for v in align_summary["per_digit"].values() if v["applied"]]
+    provenance = Provenance(
+        source=inp.capture.path.name,
+        rotation_deg=max((v["rotation_deg"] for v in applied), default=0.0),
+        translation_mm=max((v["displacement_mm"] for v in applied), default=0.0),
+        unix_time_s=int(time.time()), station_id=station_id)
+    record = None
+    if passed:
+        meta = inp.session.metadata
+        record = calibration_record(glove_id, aligned_tables, inp.shape, aligned.placement,
+                                    meta.hand_length_mm, meta.hand_breadth_mm,
+                                    handedness=meta.handedness, provenance=provenance)
+    table = _table(runs)
+    calibration_id = None if record is None else hashlib.sha256(record).hexdigest()
+    summary: dict[str, Any] = {
+        "kind": "factory", "glove_id": glove_id, "station_id": station_id,
+        "inputs": inp.describe(), "alignment": align_summary,
+        "provenance": dataclasses.asdict(provenance),
+        "before": before, "after": after, "limits": dataclasses.asdict(lim),
+        "passed": passed, "failures": failures,
+        "calibration_id": calibration_id,
+        "table": table.to_dict(), "seconds": time.perf_counter() - started,
+    }
+    return FactoryResult(passed, tuple(failures), record, calibration_id, glove_id,
+                         station_id, summary, table.render(), runs)
+
+
+def _fmt(v: float | None) -> str:
+    return "undefined" if v is None else f"{v:.2f}"
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` under a temporary name, then rename (no partial file)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def log_entry(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """One station-log line: who, what, the verdict and the figures."""
+    keep = ("kind", "glove_id", "station_id", "calibration_id", "passed", "failures",
+            "before", "after", "transferred", "difference_fmkpe_mm", "calibration_source")
+    entry: dict[str, Any] = {"time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    entry.update({k: summary[k] for k in keep if k in summary})
+    inputs = summary.get("inputs", {})
+    entry["glove_file"] = inputs.get("glove")
+    entry["mocap_file"] = inputs.get("mocap")
+    entry["time_offset_ms"] = inputs.get("time_sync", {}).get("offset_ms")
+    if "alignment" in summary:
+        entry["alignment"] = {d: {k: v[k] for k in ("rotation_deg", "displacement_mm",
+                                                      "applied")}
+                              for d, v in summary["alignment"]["per_digit"].items()}
+    return entry
+
+
+def append_log(log: Path, summary: Mapping[str, Any]) -> None:
+    """Append one JSON line to the station log (created if absent)."""
+    line = json.dumps(log_entry(summary), allow_nan=False, sort_keys=True) + "\n"
+    with log.open("a", encoding="utf-8") as f:
+        f.write(line)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def write_factory_outputs(result: FactoryResult, out: str | os.PathLike[str],
+                          log: str | os.PathLike[str]) -> None:
+    """CALIB.pb (only if the calibration passed) and the station-log line (always)."""
+    out_p = Path(out)
+    if result.passed:
+        assert result.record is not None
+        write_atomic(out_p, result.record)
+    append_log(Path(log), result.summary)
+
+
+# ---------------------------------------------------------------- transfer
+
+
+def read_calibration_tables(record: bytes, source: str = "the calibration"
+                            ) -> tuple[dict[str, TunnelTable], dict[str, Any]]:
+    """The five tunnel tables of a CalibrationRecord and its identity fields."""
+    from google.protobuf.message import DecodeError
+
+    from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
+
+    try:
+        rec = pb.CalibrationRecord.FromString(record)
+    except DecodeError as exc:
+        raise StationError(f"{source}: not a calibration record ({exc})") from None
+    tables: dict[str, TunnelTable] = {}
+    for t in rec.tables:
+        if not 0 <= t.digit < len(DIGITS):
+            raise StationError(f"{source}: tunnel table for digit {t.digit}")
+        try:
+            tables[DIGITS[t.digit]] = TunnelTable.from_bytes(t.fhtt)
+        except ValueError as exc:
+            raise StationError(f"{source}: {DIGITS[t.digit]} table: {exc}") from None
+    if sorted(tables) != sorted(DIGITS):
+        raise StationError(f"{source}: tables for {sorted(tables)}, need all five digits")
+    info = {"glove_id": rec.glove_id.rstrip(b"\x00").decode(errors="replace"),
+            "handedness": "left" if rec.handedness == pb.HANDEDNESS_LEFT else "right",
+            "source": rec.alignment.source, "station_id": rec.alignment.station_id,
+            "calibration_id": hashlib.sha256(record).hexdigest()}
+    return tables, info
+
+
+@dataclass(frozen=True)
+class TransferResult:
+    difference_fmkpe_mm: float  # transferred minus own alignment, RoM mean
+    summary: dict[str, Any]
+    tables: str
+    runs: Mapping[str, ConditionRun] = field(repr=False, default_factory=dict)
+
+
+def transfer_calibration(calibration: bytes, glove_path: str | os.PathLike[str],
+                         capture_path: str | os.PathLike[str], *,
+                         marker_set: str | os.PathLike[str] | None = None,
+                         up: str | None = None, sync: SyncMode = "auto",
+                         limits: StationLimits | None = None, multiplier: int = 3,
+                         scope: Literal["digit", "glove"] = "digit",
+                         calibration_source: str = "the calibration",
+                         progress: Progress | None = None) -> TransferResult:
+    """Score ``calibration``'s tunnels on another session against that session's own
+    alignment (module docstring). Raises `StationError` on bad input."""
+    lim = limits or StationLimits()
+    started = time.perf_counter()
+    transferred_tables, info = read_calibration_tables(calibration, calibration_source)
+    inp = prepare_session(glove_path, capture_path, marker_set=marker_set, up=up, sync=sync,
+                          multiplier=multiplier, progress=progress)
+    if info["handedness"] != inp.glove.handedness:
+        raise StationError(f"{calibration_source} is for a {info['handedness']} glove; "
+                           f"{inp.glove_path.name} is a {inp.glove.handedness} glove")
+    base = run_condition(inp, as_stored(build_tunnel_tables(inp.glove, multiplier)), "base",
+                         progress)
+    alignment, align_summary = estimate_alignment(inp, base, lim, scope)
+    own = run_condition(inp, _aligned_tables(inp.glove, alignment, align_summary, multiplier),
+                        "own alignment", progress)
+    moved = run_condition(inp, transferred_tables, "transferred", progress)
+    runs = {"base": base, "aligned": own, "transferred": moved}
+    # Paired per frame: the same frames scored under both alignments.
+    both = np.isfinite(own.scores.fmkpe_mm) & np.isfinite(moved.scores.fmkpe_mm)
+    if not both.any():
+        raise StationError(f"{inp.glove_path.name}: no frame scored under both alignments")
+    diff = float(np.mean(moved.scores.fmkpe_mm[both] - own.scores.fmkpe_mm[both]))
+    table = _table(runs)
+    summary = {
+        "kind": "transfer", "calibration_source": calibration_source, "calibration": info,
+        "glove_id": info["glove_id"], "calibration_id": info["calibration_id"],
+        "inputs": inp.describe(), "alignment": align_summary,
+        "before": _figures(base), "after": _figures(own), "transferred": _figures(moved),
+        "difference_fmkpe_mm": diff,
+        "abs_difference_fmkpe_mm": float(np.mean(np.abs(moved.scores.fmkpe_mm[both]
+                                                        - own.scores.fmkpe_mm[both]))),
+        "paired_frames": int(both.sum()),
+        "table": table.to_dict(), "seconds": time.perf_counter() - started,
+    }
+    return TransferResult(diff, summary, table.render(), runs)
