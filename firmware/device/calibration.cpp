@@ -5,6 +5,7 @@
 #include <cstring>
 
 #include "device/unlock.hpp"
+#include "registration/register.hpp"
 #include "fiberhand/v1/device.pb.h"
 
 namespace fh {
@@ -83,6 +84,8 @@ const char* to_string(CalibrationStatus s) {
     case CalibrationStatus::kBadTable: return "a tunnel table is invalid";
     case CalibrationStatus::kBadPlacement: return "hub placement is not a rigid transform";
     case CalibrationStatus::kBadShape: return "hand shape is invalid";
+    case CalibrationStatus::kTableTooLarge:
+      return "a tunnel table is beyond what the device registers (x4, 512 points)";
   }
   return "unknown";
 }
@@ -122,6 +125,11 @@ CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
   bool all = ctx.count == kDigits && !ctx.bad;
   for (bool s : ctx.seen) all = all && s;
   if (!all) return CalibrationStatus::kMissingTable;
+  for (const TunnelTableView& t : out->tables) {
+    if (t.multiplier > kMaxRegisterMultiplier || t.n_points > kMaxRegisterTemplate) {
+      return CalibrationStatus::kTableTooLarge;
+    }
+  }
   if (msg.placement_count != 12) return CalibrationStatus::kBadPlacement;
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) out->placement.r[i][j] = Unit{msg.placement[3 * i + j]};

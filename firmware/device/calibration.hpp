@@ -26,6 +26,7 @@ enum class CalibrationStatus : uint8_t {
   kBadTable,       // a table failed its own checks (see table_status)
   kBadPlacement,   // not 12 values, or R not a rotation
   kBadShape,       // not 73 values, or a bone length not positive
+  kTableTooLarge,  // a table the device cannot register (firmware/registration/register.hpp)
 };
 
 const char* to_string(CalibrationStatus s);

@@ -1,5 +1,7 @@
 #include "pipeline/pipeline.hpp"
 
+#include <new>
+
 namespace fh {
 
 const char* to_string(DigitStatus s) {
@@ -18,10 +20,7 @@ Pipeline::Pipeline(const TunnelTableView (&tables)[kDigits], const IkModel& mode
                 FiberTracker(tables[3]), FiberTracker(tables[4])},
       model_(model),
       shape_ws_(),
-      register_ws_(),
-      ik_ws_(),
-      fine_(),
-      local_(),
+      scratch_(),
       fibers_(),
       previous_() {}
 
@@ -48,6 +47,7 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
   out->t_ns = in.t_ns;
   IkFibers fibers;
   fibers.n = gen::kShapePoints;
+  RegisterWorkspace* reg_ws = new (&scratch_.reg) RegisterWorkspace;
   for (int d = 0; d < kDigits; ++d) {
     registered_[d] = false;
     out->start_index[d] = -1;
@@ -60,7 +60,7 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
       continue;
     }
     const ShapeStatus shape =
-        reconstruct_shape(in.wavelengths[d], in.valid[d], fine_, &shape_ws_, kCurvatureFracBits);
+        reconstruct_shape(in.wavelengths[d], in.valid[d], fibers_[d], &shape_ws_, kCurvatureFracBits);
     bool all_missing = true;  // e.g. an all-zero or disconnected fiber
     for (bool m : shape_ws_.gratings.missing) all_missing = all_missing && m;
     if (shape != ShapeStatus::kOk && all_missing) {
@@ -78,20 +78,21 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
       continue;
     }
     const Registration reg =
-        trackers_[d].update(fine_, gen::kShapePoints, in.t_ns, &register_ws_, kCurvatureFracBits);
+        trackers_[d].update(fibers_[d], gen::kShapePoints, in.t_ns, reg_ws, kCurvatureFracBits);
     if (reg.status != RegisterStatus::kOk) {
       out->status[d] = DigitStatus::kRegistrationFailed;
       out->detail[d] = static_cast<uint8_t>(reg.status);
       ++counters_.registration_failures;
       continue;
     }
+    // In place: Q8.23 fiber-local points to Q15.16, then to the hub frame.
     for (int i = 0; i < gen::kShapePoints; ++i) {
       for (int a = 0; a < 3; ++a) {
-        set_component(&local_[i], a,
-                      saturate32(shift_round(component(fine_[i], a), kCurvatureFracBits - 16)));
+        set_component(&fibers_[d][i], a,
+                      saturate32(shift_round(component(fibers_[d][i], a), kCurvatureFracBits - 16)));
       }
     }
-    apply_transform(reg.transform, local_, gen::kShapePoints, fibers_[d]);
+    apply_transform(reg.transform, fibers_[d], gen::kShapePoints, fibers_[d]);
     fibers.points[d] = fibers_[d];
     registered_[d] = true;
     out->start_index[d] = static_cast<int16_t>(reg.start_index);
@@ -103,7 +104,8 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
   if (has_previous_ && gap < 0) ++counters_.time_backwards;
   const bool tie = has_previous_ && gap >= 0 && gap <= kPreviousMaxGapNs;
   IkResult result;
-  solve_ik(model_, fibers, start, tie ? previous_ : nullptr, &ik_ws_, &result);
+  IkWorkspace* ik_ws = new (&scratch_.ik) IkWorkspace;
+  solve_ik(model_, fibers, start, tie ? previous_ : nullptr, ik_ws, &result);
   for (int p = 0; p < kParameters; ++p) out->theta[p] = result.theta[p];
   out->solved = result.solved;
   out->iterations = static_cast<uint8_t>(result.iterations);
@@ -119,10 +121,10 @@ void Pipeline::process(const WavelengthFrame& in, PoseFrame* out) {
     for (int p = 0; p < kParameters; ++p) previous_[p] = result.theta[p];
     has_previous_ = true;
     previous_t_ns_ = in.t_ns;
-    for (int l = 0; l < kLandmarks; ++l) out->landmarks[l] = ik_ws_.pose.landmarks[l];
+    for (int l = 0; l < kLandmarks; ++l) out->landmarks[l] = ik_ws->pose.landmarks[l];
   } else {
-    forward(model_.shape, out->theta, &ik_ws_.pose);
-    for (int l = 0; l < kLandmarks; ++l) out->landmarks[l] = ik_ws_.pose.landmarks[l];
+    forward(model_.shape, out->theta, &ik_ws->pose);
+    for (int l = 0; l < kLandmarks; ++l) out->landmarks[l] = ik_ws->pose.landmarks[l];
   }
 }
 

@@ -77,10 +77,16 @@ class Pipeline {
   FiberTracker trackers_[kDigits];
   const IkModel& model_;
   ShapeWorkspace shape_ws_;
-  RegisterWorkspace register_ws_;
-  IkWorkspace ik_ws_;
-  Vec3P fine_[gen::kShapePoints];   // fiber-local, Q8.23 (registration's curvature)
-  Vec3P local_[gen::kShapePoints];  // the same in Q15.16
+  // Registration runs for every digit before the IK, so their workspaces
+  // share one block (45 KB instead of 60 KB); process() begins each one's
+  // lifetime with a placement new as its stage starts.
+  union Scratch {
+    Scratch() : reg() {}
+    RegisterWorkspace reg;
+    IkWorkspace ik;
+  } scratch_;
+  // Per digit: the shape's fiber-local Q8.23 points (registration's input),
+  // then, once registered, the same fiber in the hub frame in Q15.16.
   Vec3P fibers_[kDigits][gen::kShapePoints];
   bool registered_[kDigits] = {};
   int32_t previous_[kParameters];

@@ -21,7 +21,7 @@ int32_t misfit_unit(int32_t kappa_raw) {
 
 int32_t max_abs(const int32_t* v, int n) {
   int32_t m = 0;
-  for (int i = 0; i < kMaxTemplatePoints; ++i) {
+  for (int i = 0; i < kMaxRegisterTemplate; ++i) {
     if (i >= n) break;
     const int32_t a = v[i] < 0 ? -v[i] : v[i];  // |v| < 2^27: no overflow
     m = a > m ? a : m;
@@ -29,10 +29,10 @@ int32_t max_abs(const int32_t* v, int n) {
   return m;
 }
 
-// sum_i a[i] b[i], i < n (<= kMaxTemplatePoints): one 32 x 32 -> 64
+// sum_i a[i] b[i], i < n (<= kMaxRegisterTemplate): one 32 x 32 -> 64
 // multiply-add each (SMLAL on Cortex-M4), four per step.
 int64_t dot(const int32_t* a, const int32_t* b, int n) {
-  const int count = n < kMaxTemplatePoints ? n : kMaxTemplatePoints;
+  const int count = n < kMaxRegisterTemplate ? n : kMaxRegisterTemplate;
   int64_t s0 = 0, s1 = 0;
   int i = 0;
   for (; i + 4 <= count; i += 4) {
@@ -49,7 +49,7 @@ int64_t dot(const int32_t* a, const int32_t* b, int n) {
 // expansion to stay inside int64 (not a fiber: curvatures near 2 /mm).
 uint64_t misfit_direct(const int32_t* a, const int32_t* b, int n) {
   uint64_t s = 0;
-  for (int i = 0; i < kMaxTemplatePoints; ++i) {
+  for (int i = 0; i < kMaxRegisterTemplate; ++i) {
     if (i >= n) break;
     const int64_t d = int64_t{a[i]} - b[i];
     s = add_sat(s, static_cast<uint64_t>(d * d));
@@ -65,7 +65,7 @@ Pos transformed(const RigidTransform& x, const Vec3P& p, int axis) {
 
 int64_t residual_ssr(const RigidTransform& x, const Vec3P* seg, const Vec3P* tmpl, int nt) {
   int64_t ssr = 0;
-  for (int i = 0; i < kMaxTemplatePoints; ++i) {
+  for (int i = 0; i < kMaxRegisterTemplate; ++i) {
     if (i >= nt) break;
     for (int a = 0; a < 3; ++a) {
       const int64_t e = int64_t{transformed(x, seg[i], a).raw} - component(tmpl[i], a);
@@ -86,6 +86,7 @@ const char* to_string(RegisterStatus s) {
     case RegisterStatus::kFiberTooShort: return "fiber too short for the search range";
     case RegisterStatus::kBadFiber: return "fiber points refused (spike or gap)";
     case RegisterStatus::kKabschFailed: return "rigid fit failed";
+    case RegisterStatus::kTableTooLarge: return "tunnel table beyond the device's x4 / 512 points";
   }
   return "unknown";
 }
@@ -141,11 +142,11 @@ struct FixedRegister {
   }
 
   static void load_template(const TunnelTableView& table, Workspace* ws) {
-    for (int i = 0; i < kMaxTemplatePoints - 2; ++i) {
+    for (int i = 0; i < kMaxRegisterTemplate - 2; ++i) {
       if (i >= table.n_points - 2) break;
       ws->template_kappa[i] = misfit_unit(table.curvature_raw(i));
     }
-    for (int i = 0; i < kKabschMaxPoints; ++i) {  // the template, as Kabsch's target
+    for (int i = 0; i < kMaxRegisterTemplate; ++i) {  // the template, as Kabsch's target
       if (i >= table.n_points) break;
       ws->segment_hub[i] = {table.point(i, 0), table.point(i, 1), table.point(i, 2)};
     }
@@ -158,7 +159,7 @@ struct FixedRegister {
     const int n_a = last - first + nk;  // curvatures read
     const int64_t max_a = max_abs(a, n_a);
     const int64_t max_b = max_abs(b, nk);
-    // Every partial sum of the expansion below 2^62 (n <= 2046 < 2^11).
+    // Every partial sum of the expansion below 2^62 (n <= 510 < 2^11).
     const int64_t big = max_a > max_b ? max_a : max_b;
     if (big >= (int64_t{1} << 25)) {
       for (int j = first; j <= last; ++j) ws->cost[j] = misfit_direct(ws->kappa + j, b, nk);
@@ -166,7 +167,7 @@ struct FixedRegister {
     }
     int64_t sum_bb = 0;
     int64_t sum_aa = 0;  // over the window at j
-    for (int i = 0; i < kMaxTemplatePoints; ++i) {
+    for (int i = 0; i < kMaxRegisterTemplate; ++i) {
       if (i >= nk) break;
       sum_bb += int64_t{b[i]} * b[i];
       sum_aa += int64_t{a[i]} * a[i];
@@ -195,6 +196,11 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
   if (frac_bits < 16 || frac_bits > kCurvatureFracBits) {
     Registration out;
     out.status = RegisterStatus::kBadFiber;
+    return out;
+  }
+  if (table.multiplier > kMaxRegisterMultiplier || table.n_points > kMaxRegisterTemplate) {
+    Registration out;
+    out.status = RegisterStatus::kTableTooLarge;
     return out;
   }
   return register_fiber_t(FixedRegister{frac_bits}, points, n, table, window_lo, window_hi, ws);

@@ -17,7 +17,17 @@
 namespace fh {
 
 constexpr int kMaxFiberPoints = 256;
-constexpr int kMaxFiberUpsampled = (kMaxFiberPoints - 1) * kMaxMultiplier + 1;
+// What the device registers: tables up to x4 upsampling with templates of up
+// to 512 points (the built-in glove's x3 tables hold 106..322), so the
+// workspace is sized for that (about 45 KB), not for the table format's
+// x8 / 2048 points (193 KB). Larger tables are refused (kTableTooLarge).
+constexpr int kMaxRegisterMultiplier = 4;
+constexpr int kMaxRegisterTemplate = 512;
+static_assert(kMaxFiberPoints <= kMaxSplineKnots, "the spline takes a whole fiber");
+static_assert(kMaxRegisterMultiplier <= kMaxMultiplier && kMaxRegisterTemplate <= kMaxTemplatePoints &&
+                  kMaxRegisterTemplate <= kKabschMaxPoints,
+              "the device's bounds lie inside the table format's and Kabsch's");
+constexpr int kMaxFiberUpsampled = (kMaxFiberPoints - 1) * kMaxRegisterMultiplier + 1;
 // Candidates scored per frame; more relative minima than this keep the
 // lowest-misfit ones (a fiber in a tunnel shows a handful).
 constexpr int kMaxCandidates = 32;
@@ -30,6 +40,7 @@ enum class RegisterStatus : uint8_t {
   kFiberTooShort,  // the range needs more upsampled points than the fiber has
   kBadFiber,       // spline or curvature refused the points (spikes, far apart)
   kKabschFailed,
+  kTableTooLarge,  // multiplier or template beyond kMaxRegisterMultiplier / kMaxRegisterTemplate
 };
 
 const char* to_string(RegisterStatus s);
@@ -65,8 +76,8 @@ struct RegisterWorkspace {
     uint64_t cost[kMaxFiberUpsampled];
     UpsampleScratch spline;
   };
-  Vec3P segment_hub[kKabschMaxPoints];  // the template points
-  int32_t template_kappa[kMaxTemplatePoints];  // the template curvature, decoded once
+  Vec3P segment_hub[kMaxRegisterTemplate];  // the template points
+  int32_t template_kappa[kMaxRegisterTemplate];  // the template curvature, decoded once
 };
 
 // window_lo/hi: inclusive upsampled window, or -1/-1 for the digit's range.
@@ -77,7 +88,7 @@ struct RegisterWorkspace {
                                           int window_hi, RegisterWorkspace* ws,
                                           int frac_bits = 16);
 
-// p_hub = R p + t for n points (rounded, saturated).
+// p_hub = R p + t for n points (rounded, saturated); in may be out (in place).
 void apply_transform(const RigidTransform& x, const Vec3P* in, int n, Vec3P* out);
 
 }  // namespace fh

@@ -14,7 +14,7 @@
 
 namespace fh {
 
-constexpr int kMaxSplineKnots = 512;
+constexpr int kMaxSplineKnots = 256;  // a fiber: 251 samples 1 mm apart (kMaxFiberPoints)
 constexpr int kMaxMultiplier = 8;
 constexpr int kMaxUpsampled = (kMaxSplineKnots - 1) * kMaxMultiplier + 1;
 // Largest second difference |p[i-1] - 2 p[i] + p[i+1]| accepted (raw): 4 mm,

@@ -169,6 +169,15 @@ TEST(Register, BadInputAndWindows) {
             fh::RegisterStatus::kEmptyRange);
   EXPECT_EQ(fh::register_fiber(pts.data(), 60, t, -1, -1, ws.get()).status,
             fh::RegisterStatus::kFiberTooShort);
+  // Tables beyond what the workspace holds: refused before any work.
+  fh::TunnelTableView big = t;
+  big.multiplier = fh::kMaxRegisterMultiplier + 1;
+  EXPECT_EQ(fh::register_fiber(pts.data(), 251, big, -1, -1, ws.get()).status,
+            fh::RegisterStatus::kTableTooLarge);
+  big = t;
+  big.n_points = fh::kMaxRegisterTemplate + 1;
+  EXPECT_EQ(fh::register_fiber(pts.data(), 251, big, -1, -1, ws.get()).status,
+            fh::RegisterStatus::kTableTooLarge);
   pts[100].y.raw = 1 << 24;  // a 256 mm spike
   EXPECT_EQ(fh::register_fiber(pts.data(), 251, t, -1, -1, ws.get()).status,
             fh::RegisterStatus::kBadFiber);
