@@ -59,7 +59,7 @@ struct RegistrationOf {
 // The firmware's: ssr in raw^2 of the Q15.16 fit (mm^2 2^32).
 using Registration = RegistrationOf<RigidTransform, int64_t>;
 
-// Scratch space (about 40 KB at x3), kept by the caller: no heap, no big stack.
+// Scratch space (45 KB), kept by the caller: no heap, no big stack.
 // Fraction bits of the upsampled fiber the curvature is taken from. Q8.23
 // (+-256 mm, enough for a 251 mm fiber from its proximal end): the rounding
 // noise of points 1/3 mm apart moves the curvature misfit by about 1e-5 of

@@ -24,12 +24,13 @@
 #include <cstring>
 
 #include "pipeline/pipeline.hpp"
+#include "replay/fhrp.hpp"
 #include "shape/reconstruct.hpp"
 
 namespace {
 
-constexpr uint16_t kVersion = 1;
-constexpr size_t kMaxTableBytes = 96 + 16 * fh::kMaxTemplatePoints + 4;
+using fh::fhrp::kMaxTableBytes;
+using fh::fhrp::kVersion;
 
 uint8_t g_tables[fh::kDigits][kMaxTableBytes];
 
@@ -48,25 +49,6 @@ void write_value(const T& v) {
 int fail(const char* what) {
   std::fprintf(stderr, "fh_replay: %s\n", what);
   return 2;
-}
-
-bool read_vec(fh::Vec3P* v) {
-  return read_value(&v->x.raw) && read_value(&v->y.raw) && read_value(&v->z.raw);
-}
-
-bool read_shape(fh::HandShapeQ* s) {
-  bool ok = true;
-  for (auto& b : s->base) ok = ok && read_vec(&b);
-  for (auto& d : s->bone) {
-    for (fh::Pos& b : d) ok = ok && read_value(&b.raw);
-  }
-  for (auto& row : s->thumb_rest) {
-    for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
-  }
-  ok = ok && read_vec(&s->palm_centre) && read_vec(&s->dorsum);
-  for (fh::Unit& e : s->locator_fraction) ok = ok && read_value(&e.raw);
-  for (fh::Pos& e : s->locator_height) ok = ok && read_value(&e.raw);
-  return ok;
 }
 
 // 0: a frame read; 1: clean end of input; -1: truncated.
@@ -123,7 +105,8 @@ int main(int argc, char** argv) {
   if (!read_value(&version) || version != kVersion) return fail("unsupported FHRP version");
   fh::HandShapeQ shape{};
   fh::HubPlacementQ placement{};
-  bool ok = read_shape(&shape);
+  auto read = [](void* p, size_t n) { return read_exact(p, n); };
+  bool ok = fh::fhrp::read_shape(read, &shape);
   for (auto& row : placement.r) {
     for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
   }

@@ -26,6 +26,7 @@
 #include "pipeline/pipeline.hpp"
 #include "platform/mps2/board.hpp"
 #include "registration/register.hpp"
+#include "replay/fhrp.hpp"
 #include "shape/reconstruct.hpp"
 
 namespace {
@@ -33,8 +34,8 @@ namespace {
 using fh::mps2::print;
 using fh::mps2::print_uint;
 
-constexpr uint16_t kVersion = 1;
-constexpr size_t kMaxTableBytes = 96 + 16 * fh::kMaxTemplatePoints + 4;
+using fh::fhrp::kMaxTableBytes;
+using fh::fhrp::kVersion;
 
 int g_in = -1;
 int g_poses = -1;
@@ -43,26 +44,6 @@ uint8_t g_tables[fh::kDigits][kMaxTableBytes];
 template <typename T>
 bool read_value(T* v) {
   return fh::mps2::sh_read(g_in, v, sizeof *v);
-}
-
-bool read_vec(fh::Vec3P* v) {
-  return read_value(&v->x.raw) && read_value(&v->y.raw) && read_value(&v->z.raw);
-}
-
-// The FHRP header's hand shape (HandShapeQ field order), as fh_replay reads it.
-bool read_shape(fh::HandShapeQ* s) {
-  bool ok = true;
-  for (auto& b : s->base) ok = ok && read_vec(&b);
-  for (auto& d : s->bone) {
-    for (fh::Pos& b : d) ok = ok && read_value(&b.raw);
-  }
-  for (auto& row : s->thumb_rest) {
-    for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
-  }
-  ok = ok && read_vec(&s->palm_centre) && read_vec(&s->dorsum);
-  for (fh::Unit& e : s->locator_fraction) ok = ok && read_value(&e.raw);
-  for (fh::Pos& e : s->locator_height) ok = ok && read_value(&e.raw);
-  return ok;
 }
 
 constexpr size_t kMaxFrames = 4096;
@@ -261,7 +242,8 @@ int fh::mps2::app_main() {
   }
   fh::HandShapeQ shape{};
   fh::HubPlacementQ placement{};
-  bool ok = read_shape(&shape);
+  auto read = [](void* p, size_t n) { return fh::mps2::sh_read(g_in, p, n); };
+  bool ok = fh::fhrp::read_shape(read, &shape);
   for (auto& row : placement.r) {
     for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
   }
