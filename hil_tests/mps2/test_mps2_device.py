@@ -14,17 +14,13 @@ import pytest
 from fiberhand.cli import main as cli_main
 from fiberhand.device import calibration_record
 from fiberhand.device.client import DeviceClient, DeviceError, session_frames
-from fiberhand.device.test_device_link import (
-    GLOVE,
-    GLOVE_ID,
-    STATION_KEY,
-    TABLES,
-    firmware_theta,
-    record_for,
-    theta_of,
-)
 from fiberhand.device.unlock import device_secret
+from fiberhand.firmware.replay import replay_raw_theta
+from fiberhand.glove import load_glove
 from fiberhand.handmodel import scale_hand
+from fiberhand.recording import Session
+from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
+from fiberhand.registration import build_tunnel_tables
 from fiberhand.simulator._synthetic import short_session
 from fiberhand.simulator.sensor import ErrorModel
 
@@ -33,6 +29,29 @@ from .qemu import Board
 pytestmark = pytest.mark.qemu
 
 SLOT_BYTES = 6 * 4096
+GLOVE = load_glove()
+TABLES = build_tunnel_tables(GLOVE, 3)
+GLOVE_ID = "FH-L1-0007"
+STATION_KEY = bytes(range(7, 39))
+
+
+def record_for(session: Session) -> bytes:
+    meta = session.metadata
+    return calibration_record(GLOVE_ID, TABLES, scale_hand(meta.hand_length_mm,
+                                                           meta.hand_breadth_mm),
+                              GLOVE.hub.placement, meta.hand_length_mm, meta.hand_breadth_mm)
+
+
+def firmware_theta(session: Session) -> np.ndarray:
+    """fh_replay's raw theta for the same inputs: the bit-for-bit oracle."""
+    meta = session.metadata
+    return replay_raw_theta(session, TABLES, scale_hand(meta.hand_length_mm,
+                                                        meta.hand_breadth_mm),
+                            GLOVE.hub.placement)
+
+
+def theta_of(poses: list[pb.PoseFrame]) -> np.ndarray:
+    return np.array([list(p.theta) for p in poses], dtype=np.int64)
 
 
 def board(flash: Path, *extra: str) -> Board:

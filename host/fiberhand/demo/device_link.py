@@ -27,9 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fiberhand.device.calibration import Provenance, calibration_record
-from fiberhand.device.unlock import device_secret
+from fiberhand.device.simdevice import SimDevice
 from fiberhand.firmware.encode import theta_value
-from fiberhand.firmware.replay import firmware_binary
 from fiberhand.glove import HubPlacement
 from fiberhand.handmodel import scale_hand
 from fiberhand.recording import read_session
@@ -77,23 +76,13 @@ def run_device_stage(out: Path, dons: Sequence[DeviceDon], tables: Mapping[str, 
     station_key = secrets.token_bytes(32)
     key_file = folder / "station.key"
     key_file.write_text(station_key.hex() + "\n", encoding="utf-8")
-    secret_file = folder / "device.secret"
-    secret_file.write_text(device_secret(station_key, GLOVE_ID.encode()).hex() + "\n",
-                           encoding="utf-8")
-    sim = subprocess.Popen(
-        [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash",
-         str(flash), "--glove-id", GLOVE_ID, "--secret-file", str(secret_file)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert sim.stdout is not None
-        line = sim.stdout.readline()
-        if not line.startswith("listening on "):
-            raise DeviceStageError(f"fiberhand-fw-sim did not start: {line!r}")
-        port = ["device", "--port", "socket://" + line.split()[-1], "--quiet"]
+        sim = SimDevice(flash, GLOVE_ID, station_key)
+    except RuntimeError as exc:
+        raise DeviceStageError(str(exc)) from exc
+    with sim:
+        port = ["device", "--port", sim.url, "--quiet"]
         return _run(folder, log, port, key_file, dons, tables, provenance, progress)
-    finally:
-        sim.kill()
-        sim.wait(timeout=10)
 
 
 def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequence[DeviceDon],

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import socket
-import subprocess
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,14 +12,8 @@ import pytest
 
 from fiberhand.device import calibration_record
 from fiberhand.device.client import DeviceClient, DeviceError, session_frames
-from fiberhand.device.unlock import device_secret
-from fiberhand.firmware.replay import (
-    FRAME_DTYPE,
-    decode_poses,
-    encode_frames,
-    encode_stream,
-    firmware_binary,
-)
+from fiberhand.device.simdevice import SimDevice
+from fiberhand.firmware.replay import replay_raw_theta
 from fiberhand.glove import load_glove
 from fiberhand.handmodel import scale_hand
 from fiberhand.recording import Session
@@ -35,30 +28,14 @@ GLOVE_ID = "FH-L1-0007"
 STATION_KEY = bytes(range(7, 39))
 
 
-class DeviceProcess:
+def sim_device(flash: Path, glove_id: str = GLOVE_ID, *extra: str) -> SimDevice:
     """fiberhand-fw-sim provisioned with its secret (derived from STATION_KEY)."""
-
-    def __init__(self, flash: Path, glove_id: str = GLOVE_ID, *extra: str) -> None:
-        secret = flash.with_suffix(".secret")
-        secret.write_text(device_secret(STATION_KEY, glove_id.encode()).hex() + "\n")
-        self.proc = subprocess.Popen(
-            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash",
-             str(flash), "--glove-id", glove_id, "--secret-file", str(secret), *extra],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        assert line.startswith("listening on "), line
-        self.address = line.split()[-1]
-        self.url = "socket://" + self.address
-
-    def stop(self) -> None:
-        self.proc.kill()
-        self.proc.wait(timeout=10)
+    return SimDevice(flash, glove_id, STATION_KEY, *extra)
 
 
 @pytest.fixture
-def device(tmp_path: Path) -> Iterator[DeviceProcess]:
-    d = DeviceProcess(tmp_path / "flash.bin")
+def device(tmp_path: Path) -> Iterator[SimDevice]:
+    d = sim_device(tmp_path / "flash.bin")
     yield d
     d.stop()
 
@@ -73,22 +50,16 @@ def record_for(session: Session, glove_id: str = GLOVE_ID) -> bytes:
 def firmware_theta(session: Session, frames: np.ndarray | None = None) -> np.ndarray:
     """fh_replay's raw theta for the session's frames (or the subsequence ``frames``)."""
     meta = session.metadata
-    shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
-    body = encode_frames(session)
-    head = encode_stream(session, TABLES, shape, GLOVE.hub.placement)[: -len(body)]
-    records = np.frombuffer(body, dtype=FRAME_DTYPE)
-    if frames is not None:
-        records = records[frames]
-    proc = subprocess.run([str(firmware_binary("fh_replay"))], input=head + records.tobytes(),
-                          capture_output=True, check=True)
-    return decode_poses(proc.stdout)["theta"].astype(np.int64)
+    return replay_raw_theta(session, TABLES, scale_hand(meta.hand_length_mm,
+                                                        meta.hand_breadth_mm),
+                            GLOVE.hub.placement, frames)
 
 
 def theta_of(poses: list[pb.PoseFrame]) -> np.ndarray:
     return np.array([list(p.theta) for p in poses], dtype=np.int64)
 
 
-def test_info_calibration_restart_and_replay(tmp_path: Path, device: DeviceProcess) -> None:
+def test_info_calibration_restart_and_replay(tmp_path: Path, device: SimDevice) -> None:
     _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 1.0, 21)
     record = record_for(session)
     with DeviceClient(device.url) as client:
@@ -103,7 +74,7 @@ def test_info_calibration_restart_and_replay(tmp_path: Path, device: DeviceProce
         assert client.read_calibration() == record
     # A restarted device keeps the calibration (the flash file).
     device.stop()
-    again = DeviceProcess(tmp_path / "flash.bin")
+    again = sim_device(tmp_path / "flash.bin")
     try:
         with DeviceClient(again.url) as client:
             assert client.read_calibration() == record
@@ -122,7 +93,7 @@ def test_info_calibration_restart_and_replay(tmp_path: Path, device: DeviceProce
 
 
 def test_factory_lock_and_refusals_come_back_in_words(tmp_path: Path,
-                                                      device: DeviceProcess) -> None:
+                                                      device: SimDevice) -> None:
     _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 0.25, 21)
     record = record_for(session)
     with DeviceClient(device.url) as client:
@@ -200,7 +171,7 @@ class NoisyLink:
 
 
 def test_a_noisy_link_never_yields_a_corrupted_pose(tmp_path: Path,
-                                                    device: DeviceProcess) -> None:
+                                                    device: SimDevice) -> None:
     """Bytes dropped or flipped at 1e-3 each way: every frame of a replay still comes
     back, bit for bit the firmware's. A stream (nothing resent) loses frames, counted,
     and every pose it yields is the firmware's for the frames the device got."""
@@ -233,7 +204,7 @@ def test_a_noisy_link_never_yields_a_corrupted_pose(tmp_path: Path,
     np.testing.assert_array_equal(theta_of(streamed), firmware_theta(session, got))
 
 
-def test_cli_device_commands(tmp_path: Path, device: DeviceProcess,
+def test_cli_device_commands(tmp_path: Path, device: SimDevice,
                              capsys: pytest.CaptureFixture[str]) -> None:
     from fiberhand.cli import main
 
@@ -275,7 +246,7 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
     old = calibration_record(GLOVE_ID, TABLES, scale_hand(180.0), GLOVE.hub.placement, 180.0, 80.0)
     new = calibration_record(GLOVE_ID, TABLES, scale_hand(200.0), GLOVE.hub.placement, 200.0, 90.0)
     flash = tmp_path / "flash.bin"
-    first = DeviceProcess(flash)
+    first = sim_device(flash)
     try:
         with DeviceClient(first.url) as client:
             client.write_calibration(old, station_key=STATION_KEY)
@@ -289,7 +260,7 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
     outcomes = {"old": 0, "new": 0}
     for cut in offsets:
         flash.write_bytes(image)
-        cutting = DeviceProcess(flash, GLOVE_ID, "--power-cut-after", str(cut))
+        cutting = sim_device(flash, GLOVE_ID, "--power-cut-after", str(cut))
         try:
             with DeviceClient(cutting.url, timeout_s=2.0) as client:
                 client.write_calibration(new)  # the wearer's hand: a user-level write
@@ -298,7 +269,7 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
         if cutting.proc.poll() is None:  # the budget outlasted the write: no cut
             cutting.stop()
         cutting.proc.wait(timeout=10)
-        after = DeviceProcess(flash)
+        after = sim_device(flash)
         try:
             with DeviceClient(after.url) as client:
                 now = client.read_calibration()

@@ -163,6 +163,26 @@ def decode_poses(data: bytes) -> NDArray[np.void]:
     return np.frombuffer(body, dtype=dtype)
 
 
+def replay_raw_theta(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
+                     placement: HubPlacement,
+                     frames: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
+    """fh_replay's raw theta (the device's ints) for the session's frames, or for the
+    subsequence ``frames`` (what a device that lost some on its link received): the
+    bit-for-bit oracle of a device's poses."""
+    body = encode_frames(session)
+    stream = encode_stream(session, tables, shape, placement)
+    head = stream[: len(stream) - len(body)]
+    records = np.frombuffer(body, dtype=FRAME_DTYPE)
+    if frames is not None:
+        records = records[frames]
+    proc = subprocess.run([str(replay_binary())], input=head + records.tobytes(),
+                          capture_output=True, check=False)
+    if proc.returncode != 0:
+        raise ReplayError(f"fh_replay exited with {proc.returncode}: "
+                          f"{proc.stderr.decode('utf-8', 'replace').strip()}")
+    return decode_poses(proc.stdout)["theta"].astype(np.int64)
+
+
 def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
                    placement: HubPlacement, binary: Path | None = None,
                    fibers: bool = False) -> FirmwarePoses:

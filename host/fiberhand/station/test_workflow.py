@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from fiberhand.cli import main
-from fiberhand.device.test_device_link import STATION_KEY, DeviceProcess
+from fiberhand.device.simdevice import SimDevice
 from fiberhand.glove import DIGITS, load_glove
 from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
 from fiberhand.registration import build_tunnel_tables
@@ -20,7 +20,8 @@ from fiberhand.station.conftest import rewrite_phase
 from fiberhand.station.markerset import DEFAULT_MARKER_SET
 from fiberhand.station.workflow import read_calibration_tables
 
-GLOVE_ID = "FH-L1-0007"  # the id DeviceProcess provisions
+GLOVE_ID = "FH-L1-0007"
+STATION_KEY = bytes(range(7, 39))
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +172,7 @@ def test_the_device_takes_its_own_glove_and_refuses_another(
     record = factory[0] / "calib.pb"
     key = tmp_path / "station.key"
     key.write_text(STATION_KEY.hex() + "\n")
-    own = DeviceProcess(tmp_path / "own.bin")
+    own = SimDevice(tmp_path / "own.bin", GLOVE_ID, STATION_KEY)
     try:
         port = ["device", "--port", own.url, "--quiet"]
         assert main([*port, "write-calib", str(record), "--station-key", str(key)]) == 0
@@ -179,7 +180,7 @@ def test_the_device_takes_its_own_glove_and_refuses_another(
         assert "verified" in capsys.readouterr().out
     finally:
         own.stop()
-    other = DeviceProcess(tmp_path / "other.bin", "FH-L1-0099")
+    other = SimDevice(tmp_path / "other.bin", "FH-L1-0099", STATION_KEY)
     try:
         port = ["device", "--port", other.url, "--quiet"]
         assert main([*port, "write-calib", str(record), "--station-key", str(key)]) == 2
