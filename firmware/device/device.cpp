@@ -106,6 +106,9 @@ size_t Device::handle(const uint8_t* command, size_t n, uint8_t* out, size_t cap
   const bool decoded = pb_decode(&in, fiberhand_v1_Command_fields, &command_);
   if (!decoded) {
     fail(&r, fiberhand_v1_ErrorCode_ERROR_MALFORMED, "command did not decode");
+  } else if (command_.id == 0) {
+    // Reserved: a reply to id 0 could be all defaults, which encodes to no bytes.
+    fail(&r, fiberhand_v1_ErrorCode_ERROR_MALFORMED, "command id 0 is reserved");
   } else if (has_last_ && command_.id == last_id_ && crc == last_crc_) {
     ++stats_.commands_repeated;  // a retry: the first answer, not a second execution
     for (size_t i = 0; i < last_n_; ++i) out[i] = last_reply_[i];

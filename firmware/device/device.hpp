@@ -64,7 +64,9 @@ class Device {
   // Mount the store and load its active calibration (kOk, kEmpty, or the
   // record's problem as kVerifyFailed when it no longer parses).
   StoreStatus boot();
-  // Handle one command; returns the encoded Reply's size (0: out below kLinkMaxPayload).
+  // Handle one command (id 0 is refused as reserved, so every reply has a
+  // field set); returns the encoded Reply's size, 0 only when cap is below
+  // kLinkMaxPayload.
   size_t handle(const uint8_t* command, size_t n, uint8_t* out, size_t cap);
   // A streamed DeviceWavelengthFrame (link frame type 4): its encoded
   // PoseFrame for a type-3 frame, or 0 when not streaming, not calibrated or

@@ -211,6 +211,10 @@ TEST(Device, BadCommandsAndBadCalibrationsAreRefusedAndChangeNothing) {
   ASSERT_TRUE(pb_decode(&in, fiberhand_v1_Reply_fields, &r));
   EXPECT_EQ(r.error, fiberhand_v1_ErrorCode_ERROR_MALFORMED);
   EXPECT_EQ(link->send(command(5, 0)).error, fiberhand_v1_ErrorCode_ERROR_UNKNOWN_COMMAND);
+  // Id 0 is reserved: its reply could be all defaults, zero bytes (found by fuzz_device_command).
+  EXPECT_EQ(link->send(command(0, fiberhand_v1_Command_reset_tag)).error,
+            fiberhand_v1_ErrorCode_ERROR_MALFORMED);
+  EXPECT_STREQ(link->reply.message, "command id 0 is reserved");
   // A wrong CRC, a corrupted table and another glove's record: refused, old record kept.
   EXPECT_EQ(write_record(link.get(), rec, 0x12345678U), fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID);
   std::vector<uint8_t> bad = rec;
