@@ -24,7 +24,7 @@ help:
 	@echo "make test-sanitize - the firmware's ctest under ASan + UBSan (build/firmware-asan)"
 	@echo "make fuzz   - each firmware libFuzzer target for FUZZ_SECONDS (default 300):"
 	@echo "              executions, coverage and crashes per target (build/firmware-fuzz)"
-	@echo "make fuzz-smoke - the same for 20 s per target (part of make test)"
+	@echo "make fuzz-smoke - 20000 inputs per target from a fixed seed (part of make test)"
 	@echo "make clean  - remove build/"
 
 setup: $(STAMP)
@@ -101,11 +101,10 @@ test-sanitize: firmware-tools
 	ctest --test-dir $(SAN_BUILD) --output-on-failure -j2
 
 # libFuzzer targets (clang; firmware/fuzz/): `make fuzz` runs each for
-# FUZZ_SECONDS, fuzz-smoke (in make test) for FUZZ_SMOKE_SECONDS; seeds,
+# FUZZ_SECONDS, fuzz-smoke (in make test) for FUZZ_SMOKE_RUNS inputs; seeds,
 # corpora, logs and crash inputs stay under $(FUZZ_BUILD).
 FUZZ_BUILD := build/firmware-fuzz
 FUZZ_SECONDS ?= 300
-FUZZ_SMOKE_SECONDS ?= 20
 FUZZ_TOOLS := clang libclang-rt-14-dev zlib1g-dev
 fuzz-build: firmware-tools
 	@command -v clang++ >/dev/null && test -f /usr/include/zlib.h && \
@@ -120,8 +119,13 @@ fuzz-build: firmware-tools
 fuzz: fuzz-build
 	sh firmware/fuzz/run_fuzz.sh $(FUZZ_BUILD) $(FUZZ_SECONDS)
 
+# The smoke run is a fixed number of inputs from a fixed seed on a fresh
+# corpus (its own directory): what CI tries does not depend on its speed.
+FUZZ_SMOKE_RUNS ?= 20000
 fuzz-smoke: fuzz-build
-	sh firmware/fuzz/run_fuzz.sh $(FUZZ_BUILD) $(FUZZ_SMOKE_SECONDS)
+	rm -rf $(FUZZ_BUILD)-smoke && mkdir -p $(FUZZ_BUILD)-smoke && \
+	  ln -s $(CURDIR)/$(FUZZ_BUILD)/fuzz $(FUZZ_BUILD)-smoke/fuzz
+	FUZZ_RUNS=$(FUZZ_SMOKE_RUNS) sh firmware/fuzz/run_fuzz.sh $(FUZZ_BUILD)-smoke 0
 
 # The firmware on QEMU's mps2-an386 (Cortex-M4; firmware/platform/mps2/README.md):
 # Debian's arm-none-eabi toolchain and QEMU, nanopb's runtime and mbedtls'

@@ -1,6 +1,9 @@
 #!/bin/sh
 # run_fuzz.sh BUILD_DIR SECONDS [TARGET...]: run each libFuzzer target of
-# BUILD_DIR/fuzz for SECONDS (all three when none is named), seeded from the
+# BUILD_DIR/fuzz for SECONDS (all three when none is named; with FUZZ_RUNS=N
+# instead N inputs each from random seed 1: a run on a fresh corpus then
+# tries nearly the same inputs on any machine at any speed, which suits
+# make test; libFuzzer is not bit-for-bit repeatable), seeded from the
 # goldens (fh_fuzz_seeds), and print per target its executions, coverage and
 # crashes; exits non-zero when any target crashed, leaked, hung or failed an
 # invariant. Everything it writes stays under BUILD_DIR: seeds in
@@ -37,7 +40,13 @@ for t in $targets; do
   mkdir -p "$corpus" "$artifacts"
   rm -f "$artifacts"/crash-* "$artifacts"/leak-* "$artifacts"/timeout-* "$artifacts"/oom-*
   log=$artifacts/fuzz.log
-  "$bin/$t" -max_total_time="$seconds" -max_len="$(max_len "$t")" -timeout=10 \
+  if [ -n "${FUZZ_RUNS:-}" ]; then
+    budget="-runs=$FUZZ_RUNS -seed=1"
+  else
+    budget="-max_total_time=$seconds"
+  fi
+  # shellcheck disable=SC2086
+  "$bin/$t" $budget -max_len="$(max_len "$t")" -timeout=10 \
     -print_final_stats=1 -artifact_prefix="$artifacts/" "$corpus" "$build/fuzz-seeds/$t" \
     >"$log" 2>&1
   rc=$?
