@@ -1,13 +1,15 @@
-// The FHRP stream's layout (host/fiberhand/firmware/replay.py encode_stream),
-// shared by fh_replay on x86 and the board's bench image: what differs is
-// only where the bytes come from (`read` copies n bytes, false at the end).
+// The FHRP stream's layout (host/fiberhand/firmware/replay.py encode_stream)
+// and the FHPO pose record (decode_poses), shared by fh_replay on x86 and the
+// board's bench image: what differs is only where the bytes come from and go
+// (`read(dst, n)` copies n bytes, false at the end; `put(src, n)` appends).
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
 
-#include "handmodel/forward.hpp"
-#include "registration/tunnel_table.hpp"
+#include <cstring>
+
+#include "pipeline/pipeline.hpp"
 
 namespace fh::fhrp {
 
@@ -40,6 +42,42 @@ bool read_shape(Read& read, HandShapeQ* s) {
   for (Unit& e : s->locator_fraction) ok = ok && read_value(read, &e.raw);
   for (Pos& e : s->locator_height) ok = ok && read_value(read, &e.raw);
   return ok;
+}
+
+// One frame record: i64 t_ns, u8 present, i32 wavelengths (5, 3, 26), u8 valid (5, 3, 26).
+constexpr size_t kFrameBytes = 8 + 1 + (sizeof(int32_t) + 1) * kDigits * gen::kCores * gen::kGratings;
+
+inline void decode_frame(const uint8_t* p, WavelengthFrame* f) {
+  std::memcpy(&f->t_ns, p, sizeof f->t_ns);
+  f->present = p[8];
+  std::memcpy(f->wavelengths, p + 9, sizeof f->wavelengths);
+  const uint8_t* valid = p + 9 + sizeof f->wavelengths;
+  size_t i = 0;
+  for (auto& core : f->valid) {
+    for (auto& g : core) {
+      for (bool& v : g) v = valid[i++] != 0;
+    }
+  }
+}
+
+// One pose record, little-endian, field by field.
+template <class Put>
+void write_pose(Put& put, const PoseFrame& p) {
+  const auto value = [&put](const auto& v) { put(&v, sizeof v); };
+  value(p.t_ns);
+  value(static_cast<uint8_t>(p.solved));
+  value(static_cast<uint8_t>(p.converged));
+  value(p.iterations);
+  for (DigitStatus s : p.status) value(static_cast<uint8_t>(s));
+  for (uint8_t d : p.detail) value(d);
+  for (int16_t s : p.start_index) value(s);
+  for (Pos r : p.digit_rms) value(r.raw);
+  for (int32_t t : p.theta) value(t);
+  for (const Vec3P& l : p.landmarks) {
+    value(l.x.raw);
+    value(l.y.raw);
+    value(l.z.raw);
+  }
 }
 
 }  // namespace fh::fhrp

@@ -53,33 +53,17 @@ int fail(const char* what) {
 
 // 0: a frame read; 1: clean end of input; -1: truncated.
 int read_frame(fh::WavelengthFrame* f) {
-  if (std::fread(&f->t_ns, sizeof f->t_ns, 1, stdin) != 1) return std::feof(stdin) ? 1 : -1;
-  if (!read_value(&f->present) || !read_exact(f->wavelengths, sizeof f->wavelengths)) return -1;
-  uint8_t valid[fh::kDigits][fh::gen::kCores][fh::gen::kGratings];
-  if (!read_exact(valid, sizeof valid)) return -1;
-  for (int d = 0; d < fh::kDigits; ++d) {
-    for (int c = 0; c < fh::gen::kCores; ++c) {
-      for (int g = 0; g < fh::gen::kGratings; ++g) f->valid[d][c][g] = valid[d][c][g] != 0;
-    }
-  }
+  static uint8_t raw[fh::fhrp::kFrameBytes];
+  const size_t got = std::fread(raw, 1, sizeof raw, stdin);
+  if (got == 0 && std::feof(stdin)) return 1;
+  if (got != sizeof raw) return -1;
+  fh::fhrp::decode_frame(raw, f);
   return 0;
 }
 
 void write_pose(const fh::PoseFrame& p) {
-  write_value(p.t_ns);
-  write_value(static_cast<uint8_t>(p.solved));
-  write_value(static_cast<uint8_t>(p.converged));
-  write_value(p.iterations);
-  for (fh::DigitStatus s : p.status) write_value(static_cast<uint8_t>(s));
-  for (uint8_t d : p.detail) write_value(d);
-  for (int16_t s : p.start_index) write_value(s);
-  for (fh::Pos r : p.digit_rms) write_value(r.raw);
-  for (int32_t t : p.theta) write_value(t);
-  for (const fh::Vec3P& l : p.landmarks) {
-    write_value(l.x.raw);
-    write_value(l.y.raw);
-    write_value(l.z.raw);
-  }
+  auto put = [](const void* v, size_t n) { std::fwrite(v, n, 1, stdout); };
+  fh::fhrp::write_pose(put, p);
 }
 
 // Static: the pipeline's workspaces are ~60 KB, as on the MCU (no big stack).

@@ -47,8 +47,7 @@ bool read_value(T* v) {
 }
 
 constexpr size_t kMaxFrames = 4096;
-constexpr size_t kFrameBytes = 8 + 1 + sizeof(int32_t) * fh::kDigits * fh::gen::kCores * fh::gen::kGratings +
-                               fh::kDigits * fh::gen::kCores * fh::gen::kGratings;
+using fh::fhrp::kFrameBytes;
 uint8_t g_raw[kFrameBytes];
 
 // 0: a frame; 1: end of input; -1: truncated.
@@ -56,51 +55,22 @@ int read_frame(fh::WavelengthFrame* f) {
   const size_t got = fh::mps2::sh_read_some(g_in, g_raw, kFrameBytes);
   if (got == 0) return 1;
   if (got != kFrameBytes && !fh::mps2::sh_read(g_in, g_raw + got, kFrameBytes - got)) return -1;
-  const uint8_t* p = g_raw;
-  std::memcpy(&f->t_ns, p, 8);
-  f->present = p[8];
-  std::memcpy(f->wavelengths, p + 9, sizeof f->wavelengths);
-  const uint8_t* valid = p + 9 + sizeof f->wavelengths;
-  size_t i = 0;
-  for (auto& core : f->valid) {
-    for (auto& g : core) {
-      for (bool& v : g) v = valid[i++] != 0;
-    }
-  }
+  fh::fhrp::decode_frame(g_raw, f);
   return 0;
 }
 
-// fh_replay's pose record (replay_main.cpp write_pose), little-endian.
-uint8_t g_record[256];
+// fh_replay's pose record (fhrp::write_pose), one semihosting write per pose.
+uint8_t g_record[512];
 size_t g_at = 0;
-template <typename T>
-void put(const T& v) {
-  std::memcpy(g_record + g_at, &v, sizeof v);
-  g_at += sizeof v;
-}
 
 bool write_pose(const fh::PoseFrame& p) {
   g_at = 0;
-  put(p.t_ns);
-  put(static_cast<uint8_t>(p.solved));
-  put(static_cast<uint8_t>(p.converged));
-  put(p.iterations);
-  for (fh::DigitStatus s : p.status) put(static_cast<uint8_t>(s));
-  for (uint8_t d : p.detail) put(d);
-  for (int16_t s : p.start_index) put(s);
-  for (fh::Pos r : p.digit_rms) put(r.raw);
-  bool ok = fh::mps2::sh_write(g_poses, g_record, g_at);
-  // theta and landmarks: 364 bytes, in a second write
-  g_at = 0;
-  for (int32_t t : p.theta) put(t);
-  ok = ok && fh::mps2::sh_write(g_poses, g_record, g_at);
-  g_at = 0;
-  for (const fh::Vec3P& l : p.landmarks) {
-    put(l.x.raw);
-    put(l.y.raw);
-    put(l.z.raw);
-  }
-  return ok && fh::mps2::sh_write(g_poses, g_record, g_at);
+  auto put = [](const void* v, size_t n) {
+    std::memcpy(g_record + g_at, v, n);
+    g_at += n;
+  };
+  fh::fhrp::write_pose(put, p);
+  return fh::mps2::sh_write(g_poses, g_record, g_at);
 }
 
 // --- instruction counts
