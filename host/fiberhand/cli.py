@@ -247,7 +247,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from fiberhand.demo import DemoConfig, run_demo
+    from fiberhand.demo import DemoConfig, DemoStageError, run_demo
 
     config = DemoConfig(dataset=_dataset_config(args), workers=args.workers)
     try:
@@ -256,23 +256,32 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                           stage_progress=lambda label: _progress(args, label))
     except OSError as exc:
         raise UserError(f"cannot write the demo to {args.out}: {exc.strerror or exc}") from exc
+    except DemoStageError as exc:
+        raise UserError(str(exc)) from None
     s = result.summary
     ds = s["dataset"]
-    a = s["alignment"]
     print(f"fiberhand demo: {len(ds['subjects'])} subjects x {ds['n_sessions']} sessions x 2 "
           f"phases, {ds['duration_s']:.0f} s of motion ({ds['frames']} frames at 60 Hz, "
           f"{ds['glove_frames']} glove frames), seed {ds['seed']}")
-    print(f"tunnel alignment ({a['scope']}) from {a['from']}: marker RMS "
-          f"{a['rms_before_mm']:.2f} -> {a['rms_after_mm']:.2f} mm over {a['n_pairs']} markers "
-          f"({a['n_rejected']} rejected as outliers)")
-    for d, v in a["per_digit"].items():
-        verdict = "applied" if a["applied"][d] else "NOT applied (beyond the limits)"
-        print(f"  {d:<6} {v['rotation_deg']:5.2f} deg {v['displacement_mm']:5.2f} mm "
-              f"(injected bias {v['injected_bias_deg']:.2f} deg {v['injected_bias_mm']:.2f} mm)"
-              f": {verdict}")
+    c = s["calibration"]
+    print(f"factory station: {Path(c['c3d']).name} -> {Path(c['files']['calibration']).name} "
+          f"(calibration {c['calibration_id'][:16]}, {c['seconds']:.0f} s); marker RMS "
+          f"{c['marker_rms_mm']['before']:.2f} -> {c['marker_rms_mm']['after']:.2f} mm over "
+          f"{c['markers_used']} markers ({c['markers_rejected']} rejected as outliers)")
+    for d in c["rotation_deg"]:
+        truth = c["tunnel_vs_truth_mm"][d]
+        verdict = "applied" if c["applied"][d] else "NOT applied (beyond the station's limits)"
+        print(f"  {d:<6} {c['rotation_deg'][d]:5.2f} deg {c['translation_mm'][d]:5.2f} mm: "
+              f"{verdict}; stored tunnel {truth['stored_mm']:.2f} mm from the true one "
+              f"(CAD {truth['cad_mm']:.2f} mm)")
+    if c["transfer_difference_mm"] is not None:
+        print(f"transfer: F.MKPE with {Path(c['glove_recording']).stem}'s alignment minus with "
+              f"each session's own: {c['transfer_difference_mm']:+.2f} mm on average over "
+              f"{len(c['transfer'])} sessions (the paper: 0.1 mm)")
     dv = s["device"]
     print(f"x86 device over the link: {dv['calibration_writes']} calibrations written "
-          f"({dv['factory_writes']} factory, unlocked), {dv['frames_replayed']} frames replayed, "
+          f"({dv['factory_writes']} factory, unlocked, and one per don), "
+          f"{dv['frames_replayed']} frames replayed, "
           f"{dv['frames_identical_to_fh_replay']} bit-identical to fh_replay "
           f"({1e3 * dv['replay_s_per_frame_over_link']:.1f} ms per frame round trip)")
     print()
@@ -593,7 +602,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"fiberhand: error: {message}", file=sys.stderr)
         return EXIT_USER_ERROR
     return status
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

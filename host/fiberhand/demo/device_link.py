@@ -4,12 +4,13 @@ link and every recording is replayed through it (DESIGN.md "Device link").
 The device is ``fiberhand-fw-sim`` on a loopback TCP port with its flash in
 ``<out>/device``, provisioned with a secret derived from a station key made
 for this run. Everything goes through the real command line
-(``fiberhand device ...`` in a subprocess): the first don's calibration is a
-factory write (aligned tunnel tables; ``--station-key``), each later don
-rewrites only the user-level part (its hand and self-calibrated hub
-placement), which needs no unlock. The device's poses are held against
-``fh_replay``'s, which the aligned pass already computed from the same
-inputs: they must be equal bit for bit.
+(``fiberhand device ...`` in a subprocess): the factory station's record is
+written as it is (``--station-key``: its tunnel tables are factory data) and
+verified; then each don rewrites only the user-level part (its hand and
+self-calibrated hub placement, `with_user_part`), which needs no unlock, and
+replays its recordings. The device's poses are held against ``fh_replay``'s,
+which the aligned pass already computed from the same inputs: they must be
+equal bit for bit.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import secrets
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,15 +27,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fiberhand.device.calibration import Provenance, calibration_record
+from fiberhand.demo.factory import GLOVE_ID, DemoStageError, FactoryRun
+from fiberhand.device.calibration import with_user_part
 from fiberhand.device.simdevice import SimDevice
 from fiberhand.firmware.encode import theta_value
 from fiberhand.glove import HubPlacement
 from fiberhand.handmodel import scale_hand
 from fiberhand.recording import read_session
-from fiberhand.registration import TunnelTable
-
-GLOVE_ID = "FH-DEMO-0001"
 
 
 @dataclass(frozen=True)
@@ -47,26 +46,23 @@ class DeviceDon:
     fh_replay_theta: Sequence[NDArray[np.float64]]  # per recording, (G, 28)
 
 
-class DeviceStageError(RuntimeError):
-    pass
-
-
 def _fiberhand(args: Sequence[str], log: Path) -> str:
     """Run ``fiberhand ARGS`` (this interpreter's package); its stdout, or the error in words."""
-    proc = subprocess.run([sys.executable, "-m", "fiberhand.cli", *args], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "fiberhand", *args], capture_output=True,
                           text=True, check=False)
     with log.open("a", encoding="utf-8") as f:
         f.write(f"$ fiberhand {' '.join(args)}\n{proc.stdout}{proc.stderr}")
     if proc.returncode != 0:
-        raise DeviceStageError(f"fiberhand {args[3] if len(args) > 3 else ''} failed: "
-                               f"{proc.stderr.strip().splitlines()[-1:]}")
+        said = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise DemoStageError(f"fiberhand device {args[4] if len(args) > 4 else ''} failed: "
+                             f"{said} (log: {log})")
     return proc.stdout
 
 
-def run_device_stage(out: Path, dons: Sequence[DeviceDon], tables: Mapping[str, TunnelTable],
-                     provenance: Provenance,
+def run_device_stage(out: Path, dons: Sequence[DeviceDon], factory: FactoryRun,
                      progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Calibrate the x86 device and replay every recording through it; the summary."""
+    """Flash the factory calibration to the x86 device, then per don its wearer, and replay
+    every recording through it; the summary."""
     folder = out / "device"
     folder.mkdir(parents=True, exist_ok=True)
     log = folder / "device.log"
@@ -79,27 +75,28 @@ def run_device_stage(out: Path, dons: Sequence[DeviceDon], tables: Mapping[str, 
     try:
         sim = SimDevice(flash, GLOVE_ID, station_key)
     except RuntimeError as exc:
-        raise DeviceStageError(str(exc)) from exc
+        raise DemoStageError(str(exc)) from exc
     with sim:
         port = ["device", "--port", sim.url, "--quiet"]
-        return _run(folder, log, port, key_file, dons, tables, provenance, progress)
+        return _run(folder, log, port, key_file, dons, factory, progress)
 
 
 def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequence[DeviceDon],
-         tables: Mapping[str, TunnelTable], provenance: Provenance,
-         progress: Callable[[int, int], None] | None) -> dict[str, Any]:
-    frames = identical = writes = 0
+         factory: FactoryRun, progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+    frames = identical = 0
     seconds = 0.0
     total = sum(t.shape[0] for d in dons for t in d.fh_replay_theta)
-    for k, don in enumerate(dons):
+    factory_file = str(factory.files["calibration"])
+    _fiberhand([*port, "write-calib", factory_file, "--station-key", str(key_file)], log)
+    _fiberhand([*port, "verify", factory_file], log)
+    writes = 1
+    for don in dons:
         meta = read_session(don.recordings[0]).metadata
         shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
         calib = folder / f"{don.session}.calib.pb"
-        calib.write_bytes(calibration_record(GLOVE_ID, tables, shape, don.placement,
-                                             meta.hand_length_mm, meta.hand_breadth_mm,
-                                             provenance=provenance))
-        factory = ["--station-key", str(key_file)] if k == 0 else []
-        _fiberhand([*port, "write-calib", str(calib), *factory], log)
+        calib.write_bytes(with_user_part(factory.record, shape, don.placement,
+                                         meta.hand_length_mm, meta.hand_breadth_mm))
+        _fiberhand([*port, "write-calib", str(calib)], log)
         writes += 1
         for path, want in zip(don.recordings, don.fh_replay_theta, strict=True):
             poses = folder / f"{path.stem}.poses.npz"
@@ -109,7 +106,7 @@ def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequenc
             seconds += time.perf_counter() - started
             got = theta_value(np.load(poses)["theta"])
             if got.shape != want.shape:
-                raise DeviceStageError(f"{path.name}: the device returned {got.shape[0]} poses "
+                raise DemoStageError(f"{path.name}: the device returned {got.shape[0]} poses "
                                        f"for {want.shape[0]} frames")
             same = np.all((got == want) | (np.isnan(got) & np.isnan(want)), axis=1)
             frames += got.shape[0]
@@ -122,6 +119,7 @@ def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequenc
         "transport": "TCP (fiberhand-fw-sim), fiberhand device over a pyserial socket:// URL",
         "calibration_writes": writes,
         "factory_writes": 1,
+        "factory_calibration": factory_file,
         "frames_replayed": frames,
         "frames_identical_to_fh_replay": identical,
         "replay_s_per_frame_over_link": seconds / max(frames, 1),

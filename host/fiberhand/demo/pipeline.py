@@ -1,30 +1,36 @@
-"""`fiberhand demo`: simulate a dataset, run the float reference on it, align the tunnels, report.
+"""`fiberhand demo`: the whole story on a simulated dataset, from factory to device.
 
 1. Simulate (`simulate_dataset`): subjects x sessions x both phases, MCAP +
    C3D + manifest in ``<out>/sessions``.
-2. Base pass, one task per session (a don): for its range-of-motion and
+2. The factory station (`fiberhand.demo.factory`): ``fiberhand calibrate
+   factory`` on the factory session's range-of-motion MCAP and its C3D
+   export, in a subprocess beside step 3; its calibration record holds the
+   aligned tunnel tables every later stage uses.
+3. Base pass, one task per session (a don): for its range-of-motion and
    manipulation recordings, `register_session` on the glove's nominal
-   tunnel tables, `calibrate_placement` on the range-of-motion recording
-   (applied to both), `solve_session`, and the mocap reference
-   (`session_reference`) of both; scored with `score_session`.
-3. Factory tunnel alignment (`estimate_tunnel_alignment`) from one
-   session's range-of-motion recording (``alignment_session``): its
-   registered fibers against the loop markers in the hub frame.
-4. Aligned pass: the same as 2 on the aligned tables, against the same
-   mocap references; and every recording replayed through the x86
-   firmware (`replay_session`, ``fh_replay``) with the same tables, hand
-   and placement, scored the same way and compared with the reference
-   frame by frame (`fiberhand.firmware.fidelity`).
-5. The device (`fiberhand.demo.device_link`): the calibration written to
-   the x86 device process with ``fiberhand device write-calib`` and every
-   recording replayed through it over the link, held bit for bit against
-   ``fh_replay``.
+   tunnel tables (as stored), `calibrate_placement` on the range-of-motion
+   recording (applied to both), `solve_session`, and the mocap reference
+   (`session_reference`) of both; scored with `score_session`. Every other
+   session also estimates its own tunnel alignment from its range of motion
+   (as the station does), for the transfer figure.
+4. Aligned pass on the record's tables: the same as 3, against the same
+   mocap references; every recording replayed through the x86 firmware
+   (`replay_session`, ``fh_replay``) with the same tables, hand and
+   placement, scored the same way and compared with the reference frame by
+   frame (`fiberhand.firmware.fidelity`); and each other session's range of
+   motion once more on its own alignment (the transfer: F.MKPE with the
+   factory session's alignment minus with its own).
+5. The device (`fiberhand.demo.device_link`): the station's record written
+   to the x86 device process with ``fiberhand device write-calib`` (a
+   factory write) and verified, then per don its wearer (a user-level
+   write) and every recording replayed through the device over the link,
+   held bit for bit against ``fh_replay``.
 6. Tables I and II (base, aligned, firmware), ``summary.json`` and the plots.
 
 Only the recordings cross between stages: the glove side reads wavelength
-frames, the evaluation reads mocap frames; the simulator's truth is used
-for one diagnostic (``truth_tunnel_bias``: the injected tunnel bias against
-the estimated alignment), never by the pipeline.
+frames, the evaluation reads mocap frames (the station reads the C3D); the
+simulator's truth is used for diagnostics (``tunnel_vs_truth_mm``, the
+self-calibration against the true hub seat), never by the pipeline.
 """
 
 from __future__ import annotations
@@ -41,9 +47,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from fiberhand.alignment import AlignmentFrame, TunnelAlignment, estimate_tunnel_alignment
+from fiberhand.alignment import TunnelAlignment, estimate_tunnel_alignment
 from fiberhand.demo.device_link import DeviceDon, run_device_stage
-from fiberhand.device.calibration import Provenance
+from fiberhand.demo.factory import FactoryStation, TransferScore, calibration_summary
+from fiberhand.demo.plots import PoseSnapshot
 from fiberhand.evaluation import (
     EvaluationTable,
     SessionReference,
@@ -52,6 +59,7 @@ from fiberhand.evaluation import (
     session_reference,
 )
 from fiberhand.firmware import FrameComparison, compare_frames, replay_session, summarize
+from fiberhand.firmware.replay import FirmwarePoses
 from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
 from fiberhand.handmodel import scale_hand
 from fiberhand.parallel import ProgressFn, advancer, run_tasks
@@ -61,13 +69,17 @@ from fiberhand.registration import TunnelTable, build_tunnel_tables
 from fiberhand.simulator.dataset import DatasetConfig, simulate_dataset
 from fiberhand.simulator.motion import PHASES
 from fiberhand.simulator.sensor import ErrorModel, glove_instance, session_state
+from fiberhand.station.workflow import (
+    StationLimits,
+    aligned_tables,
+    alignment_frames,
+    as_stored,
+    judge_alignment,
+)
 
 FloatArray = NDArray[np.float64]
 StageProgress = Callable[[str], ProgressFn | None]
 
-#: Every k-th range-of-motion frame enters the tunnel alignment (consecutive
-#: frames at 60 Hz add little; 1 in 4 keeps ~400 frames per session).
-ALIGNMENT_STRIDE = 4
 #: Progress units per mocap frame of the marker fit, which costs about three
 #: times a frame's registration or IK.
 REFERENCE_WEIGHT = 3
@@ -77,12 +89,13 @@ REFERENCE_WEIGHT = 3
 class DemoConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     multiplier: int = 3
-    alignment_session: tuple[int, int] = (0, 0)  # (subject, session) whose RoM is used
-    alignment_scope: Literal["digit", "glove"] = "digit"
-    #: Largest correction a station accepts per tunnel (deg, mm at the tunnel's
-    #: points): manufacturing bias is a fraction of this; beyond it the
-    #: estimate reflects bad registrations, and the tunnel keeps its CAD shape.
-    alignment_limits: tuple[float, float] = (3.0, 3.0)
+    factory_session: tuple[int, int] = (0, 0)  # (subject, session) the station calibrates on
+    #: What the station accepts (its tunnel limits also judge each session's own
+    #: alignment in the transfer).
+    station_limits: StationLimits = field(default_factory=StationLimits)
+    #: The station's clock mode (``--sync``): "auto" cross-correlates; a capture too
+    #: short or too still to correlate needs "shared" (the simulator's clocks are).
+    station_sync: Literal["auto", "shared", "xcorr"] = "auto"
     workers: int | None = None
 
 
@@ -123,19 +136,36 @@ class _SessionPass:
     recordings: list[_Recorded]
     references: dict[str, SessionReference]
     placement: HubPlacement  # self-calibrated on the range-of-motion recording
-    alignment_frames: list[AlignmentFrame]
+    own_alignment: TunnelAlignment | None = None  # base pass, sessions other than the factory's
+    own_scores: SessionScores | None = None  # aligned pass: RoM on the session's own alignment
+    snapshot: PoseSnapshot | None = None  # aligned pass, factory session: a manipulation frame
 
 
 def _paths(folder: Path, subject: int, session: int) -> dict[str, Path]:
     return {p: folder / f"S{subject:02d}_session{session}_{p}.mcap" for p in PHASES}
 
 
-def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
-                  tables: Mapping[str, TunnelTable],
-                  references: Mapping[str, SessionReference] | None,
-                  want_alignment: bool, firmware: bool) -> _SessionPass:
-    """Task: both recordings of one don in one condition (module docstring, step 2/4)."""
-    recs = {p: read_session(path) for p, path in _paths(folder, subject, session).items()}
+def _name(subject: int, session: int) -> str:
+    return f"S{subject:02d}_session{session}"
+
+
+@dataclass(frozen=True)
+class _Task:
+    """What one session's task does in a pass (module docstring, steps 3 and 4)."""
+
+    subject: int
+    session: int
+    own_alignment: bool = False  # estimate the session's own alignment (base pass)
+    own_tables: Mapping[str, TunnelTable] | None = None  # re-run RoM on them (aligned pass)
+    firmware: bool = False
+    snapshot: bool = False
+
+
+def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, TunnelTable],
+                  references: Mapping[str, SessionReference] | None) -> _SessionPass:
+    """Task: both recordings of one don in one condition."""
+    recs = {p: read_session(path) for p, path in _paths(folder, task.subject,
+                                                         task.session).items()}
     meta = recs["range_of_motion"].metadata
     shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
     registered = {p: register_session(data, glove.fiber, tables, progress=advancer())
@@ -143,11 +173,11 @@ def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
     placement = calibrate_placement(registered["range_of_motion"], shape, glove.hub.placement)
     out: list[_Recorded] = []
     refs: dict[str, SessionReference] = {}
-    frames: list[AlignmentFrame] = []
+    own_alignment = own_scores = snapshot = None
     for phase, session_data in recs.items():
         reg = registered[phase]
         posed = solve_session(reg, shape, placement, progress=advancer())
-        stem = f"S{subject:02d}_session{session}_{phase}"
+        stem = f"{_name(task.subject, task.session)}_{phase}"
         if references is not None:
             ref = references[stem]
         else:
@@ -155,25 +185,37 @@ def _session_pass(folder: Path, subject: int, session: int, glove: Glove,
                                     progress=advancer(REFERENCE_WEIGHT))
         refs[stem] = ref
         scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
-        fw = _firmware_run(session_data, tables, shape, placement, reg, posed, ref,
-                           multiplier=next(iter(tables.values())).multiplier) if firmware else None
+        fw = None
+        if task.firmware:
+            poses = replay_session(session_data, tables, shape, placement, fibers=True)
+            fw = _firmware_run(poses, reg, posed, ref, next(iter(tables.values())).multiplier)
+            if task.snapshot and phase == "manipulation":
+                snapshot = _snapshot(stem, poses, fw.scores, ref)
         n_g = max(reg.t_ns.size, 1)
         out.append(_Recorded(
-            stem, subject, session, phase, scores,
+            stem, task.subject, task.session, phase, scores,
             [float(x) for x in reg.ok.mean(axis=0)],
             [float(x) for x in reg.shape_failed.mean(axis=0)],
             float(posed.iterations[np.isfinite(posed.theta[:, 0])].mean()),
             float(posed.converged.mean()), 1e3 * reg.seconds / n_g, 1e3 * posed.seconds / n_g,
             int(reg.t_ns.size), fw))
-        if want_alignment and phase == "range_of_motion":
-            frames = _alignment_frames(reg, ref)
-    return _SessionPass(out, refs, placement, frames)
+        if phase == "range_of_motion" and task.own_alignment:
+            try:
+                own_alignment = estimate_tunnel_alignment(alignment_frames(reg, ref), DIGITS)
+            except ValueError:  # too few markers: no transfer figure from this session
+                own_alignment = None
+        if phase == "range_of_motion" and task.own_tables is not None:
+            own = register_session(session_data, glove.fiber, task.own_tables,
+                                   progress=advancer())
+            own_placement = calibrate_placement(own, shape, glove.hub.placement)
+            own_posed = solve_session(own, shape, own_placement, progress=advancer())
+            own_scores = score_session(ref, own.t_ns, own.fibers_mm, own.ok,
+                                       own_posed.landmarks_mm)
+    return _SessionPass(out, refs, placement, own_alignment, own_scores, snapshot)
 
 
-def _firmware_run(session: Any, tables: Mapping[str, TunnelTable], shape: Any,
-                  placement: HubPlacement, reg: Any, posed: Any, ref: SessionReference,
+def _firmware_run(fw: FirmwarePoses, reg: Any, posed: Any, ref: SessionReference,
                   multiplier: int) -> _FirmwareRun:
-    fw = replay_session(session, tables, shape, placement, fibers=True)
     assert fw.fibers_mm is not None
     scores = score_session(ref, fw.t_ns, fw.fibers_mm, fw.fibers_ok, fw.solved_landmarks_mm)
     ref_solved = np.all(np.isfinite(posed.theta), axis=1)
@@ -183,25 +225,41 @@ def _firmware_run(session: Any, tables: Mapping[str, TunnelTable], shape: Any,
                         int(fw.t_ns.size), fw.theta)
 
 
+def _snapshot(stem: str, fw: FirmwarePoses, scores: SessionScores,
+              ref: SessionReference) -> PoseSnapshot | None:
+    """The firmware's pose and fibers at the manipulation frame of median F.MKPE among those
+    with all five fibers and a fitted mocap reference (typical, not the best)."""
+    assert fw.fibers_mm is not None
+    where = {int(t): j for j, t in enumerate(ref.t_ns)}
+    candidates = [g for g in np.flatnonzero(np.isfinite(scores.fmkpe_mm)
+                                            & fw.fibers_ok.all(axis=1))
+                  if (j := where.get(int(fw.t_ns[g]))) is not None
+                  and ref.references[j].fit is not None]
+    if not candidates:
+        return None
+    order = sorted(candidates, key=lambda g: scores.fmkpe_mm[g])
+    g = int(order[len(order) // 2])
+    r = ref.references[where[int(fw.t_ns[g])]]
+    assert r.fit is not None
+    return PoseSnapshot(stem, float(fw.t_ns[g] - fw.t_ns[0]) / 1e9, float(scores.fmkpe_mm[g]),
+                        fw.landmarks_mm[g].copy(), fw.fibers_mm[g].copy(),
+                        np.asarray(r.fit.landmarks, dtype=float).copy(),
+                        np.array(list(r.markers_hub.values()), dtype=float).reshape(-1, 3))
+
+
+def _rom(sp: _SessionPass) -> _Recorded:
+    return next(r for r in sp.recordings if r.phase == "range_of_motion")
+
+
 def _device_dons(sessions: Path, passes: Sequence[_SessionPass]) -> list[DeviceDon]:
     dons = []
     for sp in passes:
         recs = [r for r in sp.recordings if r.firmware is not None]
         if recs:
-            dons.append(DeviceDon(f"S{recs[0].subject:02d}_session{recs[0].session}",
+            dons.append(DeviceDon(_name(recs[0].subject, recs[0].session),
                                   [sessions / f"{r.stem}.mcap" for r in recs], sp.placement,
                                   [r.firmware.theta for r in recs if r.firmware is not None]))
     return dons
-
-
-def _provenance(cfg: DemoConfig, alignment: Mapping[str, Any],
-                accepted: Mapping[str, bool]) -> Provenance:
-    applied = [v for d, v in alignment["per_digit"].items() if accepted.get(d)]
-    return Provenance(
-        source="S{:02d}_session{}_range_of_motion.mcap".format(*cfg.alignment_session),
-        rotation_deg=max((v["rotation_deg"] for v in applied), default=0.0),
-        translation_mm=max((v["displacement_mm"] for v in applied), default=0.0),
-        unix_time_s=int(time.time()), station_id="demo")
 
 
 def _fidelity_summary(passes: Sequence[_SessionPass]) -> dict[str, Any]:
@@ -219,27 +277,11 @@ def _firmware_timing(passes: Sequence[_SessionPass]) -> dict[str, Any]:
             "not_converged_fraction": sum(r.not_converged for r in runs) / max(frames, 1)}
 
 
-def _alignment_frames(reg: Any, ref: SessionReference) -> list[AlignmentFrame]:
-    where = {int(t): j for j, t in enumerate(ref.t_ns)}
-    frames = []
-    for g in range(0, reg.t_ns.size, ALIGNMENT_STRIDE):
-        j = where.get(int(reg.t_ns[g]))
-        if j is None or ref.references[j].status == "no_alignment":
-            continue
-        r = ref.references[j]
-        frames.append(AlignmentFrame(
-            fibers=reg.frame(g), markers=dict(zip(DIGITS, r.on_fiber, strict=True))))
-    return frames
-
-
 def _pass(folder: Path, config: DemoConfig, glove: Glove, tables: Mapping[str, TunnelTable],
-          references: Mapping[str, SessionReference] | None, total: int,
-          progress: ProgressFn | None, firmware: bool = False) -> list[_SessionPass]:
-    ds = config.dataset
-    tasks = [(folder, s, k, glove, tables, references, (s, k) == config.alignment_session,
-              firmware) for s in range(ds.n_subjects) for k in range(ds.n_sessions)]
-    return run_tasks(_session_pass, tasks, total=total, workers=config.workers,
-                     progress=progress)
+          references: Mapping[str, SessionReference] | None, tasks: Sequence[_Task],
+          total: int, progress: ProgressFn | None) -> list[_SessionPass]:
+    return run_tasks(_session_pass, [(folder, t, glove, tables, references) for t in tasks],
+                     total=total, workers=config.workers, progress=progress)
 
 
 def _placement_difference(a: HubPlacement, b: HubPlacement) -> dict[str, float]:
@@ -263,43 +305,6 @@ def _self_calibration_summary(glove: Glove, model: ErrorModel, manifest: Mapping
             "truth_vs_nominal": _placement_difference(truth, glove.hub.placement),
         }
     return out
-
-
-def _at_tunnel(glove: Glove, digit: str, a: Any, b: Any) -> tuple[float, float]:
-    """Angle (deg) between two rigid transforms and their largest difference (mm) over the
-    digit's tunnel points (a rotation about the hub origin moves a far tunnel a lot)."""
-    (ra, ta), (rb, tb) = a, b
-    pts = glove.tunnel(digit).points_mm
-    moved = np.linalg.norm(pts @ (ra - rb).T + (ta - tb), axis=1)
-    return float(np.degrees(Rotation.from_matrix(ra @ rb.T).magnitude())), float(moved.max())
-
-
-def _within_limits(glove: Glove, alignment: TunnelAlignment,
-                   limits: tuple[float, float]) -> dict[str, bool]:
-    identity = (np.eye(3), np.zeros(3))
-    return {d: all(v <= lim for v, lim in zip(_at_tunnel(glove, d, tr, identity), limits,
-                                                strict=True))
-            for d, tr in alignment.transforms.items()}
-
-
-def _alignment_summary(glove: Glove, alignment: TunnelAlignment,
-                       truth: Mapping[str, Any]) -> dict[str, Any]:
-    identity = (np.eye(3), np.zeros(3))
-    per_digit = {}
-    for d, tr in alignment.transforms.items():
-        # The alignment maps CAD tunnels onto the true ones: compare with the bias.
-        rot, disp = _at_tunnel(glove, d, tr, identity)
-        err_rot, err_disp = _at_tunnel(glove, d, tr, truth[d])
-        bias_rot, bias_disp = _at_tunnel(glove, d, truth[d], identity)
-        per_digit[d] = {
-            "rotation_deg": rot, "displacement_mm": disp,
-            "injected_bias_deg": bias_rot, "injected_bias_mm": bias_disp,
-            "vs_injected_bias_deg": err_rot, "vs_injected_bias_mm": err_disp,
-        }
-    return {"rms_before_mm": alignment.rms_before_mm, "rms_after_mm": alignment.rms_after_mm,
-            "n_pairs": alignment.n_pairs, "n_rejected": alignment.n_rejected,
-            "iterations": alignment.iterations,
-            "per_digit": per_digit}
 
 
 def _table(passes: Mapping[str, list[_SessionPass]]) -> EvaluationTable:
@@ -383,24 +388,60 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     glove_frames = sum(r["glove_frames"] for r in manifest["recordings"])
     t_sim = time.perf_counter() - started
 
-    base_tables = build_tunnel_tables(g, cfg.multiplier)
-    base = _pass(sessions, cfg, g, base_tables, None, 2 * glove_frames + REFERENCE_WEIGHT * frames,
-                 progress("reference, base tunnels"))
+    ds = cfg.dataset
+    sessions_all = [(i, k) for i in range(ds.n_subjects) for k in range(ds.n_sessions)]
+    if cfg.factory_session not in sessions_all:
+        raise ValueError(f"factory session {cfg.factory_session} is not in the dataset")
+    factory_paths = _paths(sessions, *cfg.factory_session)
+    factory_rom = factory_paths["range_of_motion"]
+    with FactoryStation(out, factory_rom, factory_rom.with_suffix(".c3d"),
+                        cfg.station_limits, cfg.station_sync) as station:
+        station_progress = progress(f"factory station: fiberhand calibrate factory "
+                                    f"{factory_rom.with_suffix('.c3d').name} (beside the base "
+                                    f"pass; {station.files['output']})")
+        if station_progress is not None:
+            station_progress(0, 1)
+        base_tables = as_stored(build_tunnel_tables(g, cfg.multiplier))
+        t0 = time.perf_counter()
+        base = _pass(sessions, cfg, g, base_tables, None,
+                     [_Task(i, k, own_alignment=(i, k) != cfg.factory_session)
+                      for i, k in sessions_all],
+                     2 * glove_frames + REFERENCE_WEIGHT * frames,
+                     progress("reference, base tunnels"))
+        t_base = time.perf_counter() - t0
+        factory = station.wait()
+        if station_progress is not None:
+            station_progress(1, 1)
     refs = {k: v for sp in base for k, v in sp.references.items()}
-    align_frames = [f for sp in base for f in sp.alignment_frames]
-    alignment = estimate_tunnel_alignment(align_frames, DIGITS, scope=cfg.alignment_scope)
-    accepted = _within_limits(g, alignment, cfg.alignment_limits)
-    aligned_tables = build_tunnel_tables(g, cfg.multiplier, alignment={
-        d: tr for d, tr in alignment.transforms.items() if accepted[d]})
-    aligned = _pass(sessions, cfg, g, aligned_tables, refs, 2 * glove_frames,
-                    progress("reference and firmware, aligned tunnels"), firmware=True)
+    multiplier = next(iter(factory.tables.values())).multiplier
+    own_tables = {
+        (i, k): aligned_tables(g, sp.own_alignment,
+                               judge_alignment(g, sp.own_alignment, cfg.station_limits),
+                               multiplier)
+        for (i, k), sp in zip(sessions_all, base, strict=True) if sp.own_alignment is not None}
+    rom_frames = {(r["subject"], r["session"]): r["glove_frames"] for r in manifest["recordings"]
+                  if r["phase"] == "range_of_motion"}
+    t0 = time.perf_counter()
+    aligned = _pass(sessions, cfg, g, factory.tables, refs,
+                    [_Task(i, k, own_tables=own_tables.get((i, k)), firmware=True,
+                           snapshot=(i, k) == cfg.factory_session) for i, k in sessions_all],
+                    2 * glove_frames + 2 * sum(rom_frames[(f"S{i:02d}", k)] for i, k in own_tables),
+                    progress("reference and firmware on the factory tables; transfer"))
+    t_aligned = time.perf_counter() - t0
     passes = {"base": base, "aligned": aligned}
     table = _table(passes)
-    alignment_summary = _alignment_summary(g, alignment, glove_instance(
-        g, int(manifest["glove"]["glove_seed"]), cfg.dataset.model).tunnel_bias)
-    device = run_device_stage(out, _device_dons(sessions, aligned), aligned_tables,
-                              _provenance(cfg, alignment_summary, accepted),
-                              progress("device: calibrate and replay over the link"))
+    transfers = [TransferScore(_name(i, k), _rom(sp).scores.fmkpe_mm, sp.own_scores.fmkpe_mm,
+                               {d: v["applied"] for d, v in judge_alignment(
+                                   g, base_sp.own_alignment, cfg.station_limits).items()})
+                 for (i, k), sp, base_sp in zip(sessions_all, aligned, base, strict=True)
+                 if sp.own_scores is not None and base_sp.own_alignment is not None]
+    calibration = calibration_summary(
+        factory, g, glove_instance(g, int(manifest["glove"]["glove_seed"]), ds.model).tunnel_bias,
+        transfers)
+    t0 = time.perf_counter()
+    device = run_device_stage(out, _device_dons(sessions, aligned), factory,
+                              progress("device: flash the calibration, replay over the link"))
+    t_device = time.perf_counter() - t0
 
     summary: dict[str, Any] = {
         "dataset": {
@@ -429,24 +470,18 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         "firmware": {**table.to_dict()["firmware"], "pooled": table.pooled()["firmware"],
                      "tables": "aligned", **_firmware_timing(aligned)},
         "fidelity": _fidelity_summary(aligned),
-        "alignment": {
-            "scope": cfg.alignment_scope,
-            "from": "S{:02d}_session{}_range_of_motion".format(*cfg.alignment_session),
-            "frames": len(align_frames),
-            "limits": {"rotation_deg": cfg.alignment_limits[0],
-                       "displacement_mm": cfg.alignment_limits[1]},
-            "applied": accepted,
-            **alignment_summary,
-        },
+        "calibration": calibration,
         "device": device,
         "self_calibration": _self_calibration_summary(g, cfg.dataset.model, manifest, base),
         "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings}
                        for c, res in passes.items()},
-        "timing_s": {"simulate": t_sim, "total": time.perf_counter() - started},
+        "timing_s": {"simulate": t_sim, "base_pass_beside_station": t_base,
+                     "station": factory.seconds, "aligned_pass": t_aligned, "device": t_device},
     }
     from fiberhand.demo.plots import write_plots
 
-    files = write_plots(out, passes_scores(passes))
+    snapshot = next((sp.snapshot for sp in aligned if sp.snapshot is not None), None)
+    files = write_plots(out, passes_scores(passes), snapshot, g, factory.tables)
     tables = table.render()
     summary["plots"] = [f.name for f in files]
     summary["timing_s"]["total"] = time.perf_counter() - started

@@ -1,21 +1,26 @@
-"""The demo end to end on a tiny dataset: outputs, keys, plots, and the CLI's errors."""
+"""The demo end to end on a small dataset: outputs, keys, plots, and the errors in words."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
 import pytest
 
 from fiberhand.cli import main
-from fiberhand.demo import DemoConfig, run_demo
+from fiberhand.demo import DemoConfig, DemoStageError, run_demo
+from fiberhand.demo.factory import FactoryStation
+from fiberhand.station import StationLimits
 from fiberhand.glove import DIGITS
 from fiberhand.simulator.data import data_file
 from fiberhand.simulator.dataset import DatasetConfig
 
 WAVE = data_file("motion/leap/wave_hand11_right.npz")
+#: 11 s: the range of motion up to the pinky's pinch, the least the station accepts
+#: (every finger's loop markers must travel).
 TINY = DemoConfig(dataset=DatasetConfig(motion_files=(WAVE,), n_subjects=1, n_sessions=2,
-                                        seed=2, max_seconds=0.5), workers=2)
+                                        seed=2, max_seconds=11.0), workers=2)
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +43,22 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     ds = summary["dataset"]
     assert len(ds["subjects"]) == 1 and ds["n_sessions"] == 2 and ds["motion_files"] == [
         WAVE.name]
-    assert set(summary["alignment"]["per_digit"]) == set(DIGITS)
-    assert summary["alignment"]["from"] == "S00_session0_range_of_motion"
+    cal = summary["calibration"]
+    assert Path(cal["c3d"]) == out / "sessions" / "S00_session0_range_of_motion.c3d"
+    for key in ("rotation_deg", "translation_mm", "applied", "tunnel_vs_truth_mm"):
+        assert list(cal[key]) == list(DIGITS)
+    record = Path(cal["files"]["calibration"]).read_bytes()
+    assert hashlib.sha256(record).hexdigest() == cal["calibration_id"]
+    report = json.loads(Path(cal["files"]["report"]).read_text())
+    assert report["passed"] and report["inputs"]["mocap_format"] == "c3d"
+    assert report["alignment"]["per_digit"]["index"]["rotation_deg"] == \
+        cal["rotation_deg"]["index"]
+    # One other session, so the transfer figure is that session's paired difference.
+    assert list(cal["transfer"]) == ["S00_session1"]
+    moved = cal["transfer"]["S00_session1"]
+    assert moved["paired_frames"] > 0
+    assert cal["transfer_difference_mm"] == pytest.approx(
+        moved["factory_alignment_fmkpe_mm"] - moved["own_alignment_fmkpe_mm"])
     assert len(summary["recordings"]["base"]) == 4
     fw = summary["firmware"]
     for phase in ("range_of_motion", "manipulation"):
@@ -50,15 +69,16 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     assert set(fid) >= {"fingertip_diff_mm_p99", "fingertip_diff_mm_max",
                         "registration_index_agreement"}
     assert fid["frames_compared"] > 0 and 0.0 <= fid["registration_index_agreement"] <= 1.0
-    # Two dons: one factory write, one user-level rewrite; every frame over the link
-    # equals fh_replay's.
+    # The station's record as a factory write, then each of the two dons as a user-level
+    # write; every frame over the link equals fh_replay's.
     dv = summary["device"]
-    assert dv["calibration_writes"] == 2 and dv["factory_writes"] == 1
+    assert dv["calibration_writes"] == 3 and dv["factory_writes"] == 1
     assert dv["frames_replayed"] == ds["glove_frames"] == dv["frames_identical_to_fh_replay"]
     assert dv["device_counters"]["frames_solved"] > 0
     assert dv["device_counters"]["commands_refused"] == 0
     log = Path(dv["log"]).read_text()
-    assert log.count("write-calib") == 2 and log.count("--station-key") == 1
+    assert log.count("write-calib") == 3 and log.count("--station-key") == 1
+    assert f"verify {cal['files']['calibration']}" in log
 
 
 def test_tables_plots_and_recordings_are_written(tiny) -> None:
@@ -67,10 +87,20 @@ def test_tables_plots_and_recordings_are_written(tiny) -> None:
     rows = [ln for ln in result.tables.splitlines() if ln.startswith("Firmware (x86)")]
     assert len(rows) == 2  # a row in each table
     assert (out / "tables.txt").read_text().strip() == result.tables.strip()
-    for name in ("landmark_error_histograms.png", "fingertip_error_traces.png"):
+    for name in ("landmark_error_histograms.png", "fingertip_error_traces.png",
+                 "hand_pose.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(list((out / "sessions").glob("*.mcap"))) == 4
     assert (out / "sessions" / "manifest.json").is_file()
+
+
+def test_a_station_that_writes_no_calibration_stops_the_demo_in_words(tiny) -> None:
+    out, _ = tiny
+    rom = out / "sessions" / "S00_session0_range_of_motion.mcap"
+    with FactoryStation(out / "bad", rom, out / "none.c3d", StationLimits()) as station, \
+            pytest.raises(DemoStageError, match="none.c3d does not exist"):
+        station.wait()
+    assert not (out / "bad" / "calibration" / "factory.calib.pb").exists()
 
 
 def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -9,7 +9,12 @@ per-device secret -> HMAC answer to the device's challenge;
 firmware/README.md "Factory unlock").
 """
 
-from fiberhand.device.calibration import Provenance, calibration_record, glove_id_bytes
+from fiberhand.device.calibration import (
+    Provenance,
+    calibration_record,
+    glove_id_bytes,
+    with_user_part,
+)
 from fiberhand.device.framing import (
     MAX_PAYLOAD,
     Frame,
@@ -19,4 +24,4 @@ from fiberhand.device.framing import (
 )
 
 __all__ = ["MAX_PAYLOAD", "Frame", "FrameReader", "LinkCounters", "Provenance",
-           "calibration_record", "encode_frame", "glove_id_bytes"]
+           "calibration_record", "encode_frame", "glove_id_bytes", "with_user_part"]

@@ -69,3 +69,25 @@ def calibration_record(glove_id: str, tables: Mapping[str, TunnelTable], shape: 
             translation_um=int(round(p.translation_mm * 1e3)), unix_time_s=p.unix_time_s,
             station_id=p.station_id))
     return bytes(rec.SerializeToString())
+
+
+def with_user_part(record: bytes, shape: HandShape, placement: HubPlacement,
+                   hand_length_mm: float, hand_breadth_mm: float) -> bytes:
+    """``record`` with a new wearer: hand shape, size and hub placement replaced, the
+    factory part (glove id, tables, handedness, provenance) kept byte for byte, so the
+    device takes it without an unlock. Raises ValueError on bytes that are not a record."""
+    from google.protobuf.message import DecodeError
+
+    from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
+
+    try:
+        rec = pb.CalibrationRecord.FromString(record)
+    except DecodeError as exc:
+        raise ValueError(f"not a calibration record ({exc})") from None
+    if rec.schema != SCHEMA:
+        raise ValueError(f"calibration record schema {rec.schema}, expected {SCHEMA}")
+    rec.placement[:] = np.frombuffer(placement_bytes(placement), "<i4").tolist()
+    rec.hand_shape[:] = np.frombuffer(shape_bytes(shape), "<i4").tolist()
+    rec.hand_length_q16 = int(quantize(hand_length_mm, POS_BITS))
+    rec.hand_breadth_q16 = int(quantize(hand_breadth_mm, POS_BITS))
+    return bytes(rec.SerializeToString())

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fiberhand.device import Provenance, calibration_record, glove_id_bytes
+from fiberhand.device import Provenance, calibration_record, glove_id_bytes, with_user_part
 from fiberhand.firmware.encode import rounded_shape, shape_bytes
-from fiberhand.glove import DIGITS, load_glove
+from fiberhand.glove import DIGITS, HubPlacement, load_glove
 from fiberhand.handmodel import scale_hand
 from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
 from fiberhand.registration import build_tunnel_tables
@@ -41,3 +41,23 @@ def test_bad_inputs_are_refused_in_words() -> None:
         glove_id_bytes("x" * 17)
     with pytest.raises(ValueError, match="handedness"):
         calibration_record("g", TABLES, SHAPE, GLOVE.hub.placement, 190.0, 85.0, handedness="up")
+
+
+def test_a_new_wearer_keeps_the_factory_part_byte_for_byte() -> None:
+    prov = Provenance(source="capture.c3d", rotation_deg=1.2, translation_mm=0.4,
+                      unix_time_s=1_700_000_000, station_id="S1")
+    factory = calibration_record("FH-L1-0001", TABLES, SHAPE, GLOVE.hub.placement, 190.0, 85.0,
+                                 handedness="left", provenance=prov)
+    nominal = GLOVE.hub.placement
+    seat = HubPlacement(nominal.rotation[[1, 0, 2]] * [[1], [1], [-1]],
+                        nominal.translation_mm + [1.5, -2.0, 0.25],
+                        nominal.reference_hand_length_mm, nominal.reference_hand_breadth_mm)
+    other = scale_hand(201.0, 88.0)
+    # The oracle: the record built from scratch for the new wearer.
+    assert with_user_part(factory, other, seat, 201.0, 88.0) == calibration_record(
+        "FH-L1-0001", TABLES, other, seat, 201.0, 88.0, handedness="left", provenance=prov)
+    with pytest.raises(ValueError, match="not a calibration record"):
+        with_user_part(b"\xff\xff", other, seat, 201.0, 88.0)
+    with pytest.raises(ValueError, match="schema 7"):
+        with_user_part(pb.CalibrationRecord(schema=7).SerializeToString(), other, seat,
+                       201.0, 88.0)

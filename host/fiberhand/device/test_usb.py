@@ -41,7 +41,7 @@ REPO = Path(__file__).resolve().parents[3]
 EMULATOR = REPO / "hil_tests" / "usb_emulator" / "usb_emulator.py"
 SYSTEM_PYTHON = "/usr/bin/python3"  # Debian's, where python3-gi lives
 PRELOAD = "libumockdev-preload.so.0"
-FIBERHAND = [sys.executable, "-m", "fiberhand.cli"]
+FIBERHAND = [sys.executable, "-m", "fiberhand"]
 MS_OS_20_UUID = uuid.UUID("D8DD60DF-4589-4CC7-9CD2-659D9E648A9F")
 
 

@@ -88,7 +88,8 @@ FloatArray = NDArray[np.float64]
 #: progress(stage label, done, total)
 Progress = Callable[[str, int, int], None]
 PHASE = "range_of_motion"
-#: Every k-th range-of-motion frame enters the alignment (as the demo).
+#: Every k-th range-of-motion frame enters the alignment (consecutive frames at 60 Hz add
+#: little; 1 in 4 keeps about 400 frames of a range-of-motion session).
 ALIGNMENT_STRIDE = 4
 _DISTAL = [list(MARKER_SET).index(f"{d}_distal") for d in DIGITS]
 _INTERMEDIATE = [list(MARKER_SET).index(f"{d}_intermediate") for d in DIGITS]
@@ -267,15 +268,17 @@ def run_condition(inp: StationInput, tables: Mapping[str, TunnelTable], label: s
     return ConditionRun(reg, placement, scores)
 
 
-def _alignment_frames(run: ConditionRun, ref: SessionReference) -> list[AlignmentFrame]:
+def alignment_frames(registered: RegisteredSession, ref: SessionReference
+                     ) -> list[AlignmentFrame]:
+    """Every `ALIGNMENT_STRIDE`-th registered frame with a hub-aligned mocap reference: its
+    fibers and loop markers, as `estimate_tunnel_alignment` takes them."""
     where = {int(t): j for j, t in enumerate(ref.t_ns)}
-    reg = run.registered
     frames = []
-    for g in range(0, reg.t_ns.size, ALIGNMENT_STRIDE):
-        j = where.get(int(reg.t_ns[g]))
+    for g in range(0, registered.t_ns.size, ALIGNMENT_STRIDE):
+        j = where.get(int(registered.t_ns[g]))
         if j is None or ref.references[j].status == "no_alignment":
             continue
-        frames.append(AlignmentFrame(fibers=reg.frame(g), markers=dict(
+        frames.append(AlignmentFrame(fibers=registered.frame(g), markers=dict(
             zip(DIGITS, ref.references[j].on_fiber, strict=True))))
     return frames
 
@@ -287,31 +290,44 @@ def _at_tunnel(glove: Glove, digit: str, r: FloatArray, t: FloatArray) -> tuple[
     return float(np.degrees(Rotation.from_matrix(r).magnitude())), float(moved.max())
 
 
+def judge_alignment(glove: Glove, alignment: TunnelAlignment, limits: StationLimits
+                    ) -> dict[str, dict[str, Any]]:
+    """Per digit: the correction found (rotation, translation, the largest move of the
+    tunnel's points) and whether it is within the tunnel limits, so applied."""
+    per_digit = {}
+    for d, (r, t) in alignment.transforms.items():
+        rot, disp = _at_tunnel(glove, d, r, t)
+        per_digit[d] = {"rotation_deg": rot, "translation_mm": float(np.linalg.norm(t)),
+                        "displacement_mm": disp,
+                        "rotation_vector_deg": np.degrees(
+                            Rotation.from_matrix(r).as_rotvec()).tolist(),
+                        "translation_vector_mm": np.asarray(t, dtype=float).tolist(),
+                        "applied": rot <= limits.tunnel_rotation_deg
+                        and disp <= limits.tunnel_displacement_mm}
+    return per_digit
+
+
 def estimate_alignment(inp: StationInput, base: ConditionRun, limits: StationLimits,
                        scope: Literal["digit", "glove"] = "digit"
                        ) -> tuple[TunnelAlignment, dict[str, Any]]:
     """The tunnel alignment from the base run, and per digit its size and whether it applies."""
-    frames = _alignment_frames(base, inp.reference)
+    frames = alignment_frames(base.registered, inp.reference)
     try:
         alignment = estimate_tunnel_alignment(frames, DIGITS, scope=scope)
     except ValueError as exc:
         raise StationError(f"{inp.glove_path.name}: {exc}") from None
-    per_digit = {}
-    for d, (r, t) in alignment.transforms.items():
-        rot, disp = _at_tunnel(inp.glove, d, r, t)
-        per_digit[d] = {"rotation_deg": rot, "displacement_mm": disp,
-                        "applied": rot <= limits.tunnel_rotation_deg
-                        and disp <= limits.tunnel_displacement_mm}
     return alignment, {"scope": scope, "frames": len(frames),
                        "rms_before_mm": alignment.rms_before_mm,
                        "rms_after_mm": alignment.rms_after_mm, "n_pairs": alignment.n_pairs,
-                       "n_rejected": alignment.n_rejected, "per_digit": per_digit}
+                       "n_rejected": alignment.n_rejected,
+                       "per_digit": judge_alignment(inp.glove, alignment, limits)}
 
 
-def _aligned_tables(glove: Glove, alignment: TunnelAlignment, summary: Mapping[str, Any],
-                    multiplier: int) -> dict[str, TunnelTable]:
-    applied = {d: tr for d, tr in alignment.transforms.items()
-               if summary["per_digit"][d]["applied"]}
+def aligned_tables(glove: Glove, alignment: TunnelAlignment,
+                   per_digit: Mapping[str, Mapping[str, Any]], multiplier: int
+                   ) -> dict[str, TunnelTable]:
+    """The stored tables with the applied corrections (`judge_alignment`'s verdicts)."""
+    applied = {d: tr for d, tr in alignment.transforms.items() if per_digit[d]["applied"]}
     return as_stored(build_tunnel_tables(glove, multiplier, alignment=applied))
 
 
@@ -374,8 +390,8 @@ def factory_calibration(glove_path: str | os.PathLike[str],
     base = run_condition(inp, as_stored(build_tunnel_tables(inp.glove, multiplier)), "base",
                          progress)
     alignment, align_summary = estimate_alignment(inp, base, lim, scope)
-    aligned_tables = _aligned_tables(inp.glove, alignment, align_summary, multiplier)
-    aligned = run_condition(inp, aligned_tables, "aligned", progress)
+    tables = aligned_tables(inp.glove, alignment, align_summary["per_digit"], multiplier)
+    aligned = run_condition(inp, tables, "aligned", progress)
     runs = {"base": base, "aligned": aligned}
     before, after = _figures(base), _figures(aligned)
 
@@ -411,7 +427,7 @@ def factory_calibration(glove_path: str | os.PathLike[str],
     record = None
     if passed:
         meta = inp.session.metadata
-        record = calibration_record(glove_id, aligned_tables, inp.shape, aligned.placement,
+        record = calibration_record(glove_id, tables, inp.shape, aligned.placement,
                                     meta.hand_length_mm, meta.hand_breadth_mm,
                                     handedness=meta.handedness, provenance=provenance)
     table = _table(runs)
@@ -459,8 +475,8 @@ def log_entry(summary: Mapping[str, Any]) -> dict[str, Any]:
     entry["mocap_file"] = inputs.get("mocap")
     entry["time_offset_ms"] = inputs.get("time_sync", {}).get("offset_ms")
     if "alignment" in summary:
-        entry["alignment"] = {d: {k: v[k] for k in ("rotation_deg", "displacement_mm",
-                                                      "applied")}
+        keys = ("rotation_deg", "translation_mm", "displacement_mm", "applied")
+        entry["alignment"] = {d: {k: v[k] for k in keys}
                               for d, v in summary["alignment"]["per_digit"].items()}
     return entry
 
@@ -544,8 +560,8 @@ def transfer_calibration(calibration: bytes, glove_path: str | os.PathLike[str],
     base = run_condition(inp, as_stored(build_tunnel_tables(inp.glove, multiplier)), "base",
                          progress)
     alignment, align_summary = estimate_alignment(inp, base, lim, scope)
-    own = run_condition(inp, _aligned_tables(inp.glove, alignment, align_summary, multiplier),
-                        "own alignment", progress)
+    own_tables = aligned_tables(inp.glove, alignment, align_summary["per_digit"], multiplier)
+    own = run_condition(inp, own_tables, "own alignment", progress)
     moved = run_condition(inp, transferred_tables, "transferred", progress)
     runs = {"base": base, "aligned": own, "transferred": moved}
     # Paired per frame: the same frames scored under both alignments.

@@ -1,0 +1,192 @@
+"""The demo's factory station: ``fiberhand calibrate factory`` on one simulated session's C3D.
+
+The station runs as its command line, in a subprocess, beside the demo's
+base pass (it needs nothing the pass computes; both are CPU-bound on
+separate processes). Its outputs land in ``<out>/calibration``: the
+calibration record (``factory.calib.pb``), the station's report
+(``factory_report.json``), its log line (``station_log.jsonl``) and what it
+printed (``station.txt``). The demo then takes the record's tunnel tables
+as the aligned tables of every later stage and flashes the record itself.
+
+`calibration_summary` is the ``calibration`` section of summary.json: the
+alignment found, the C3D it came from, and the transfer of that alignment
+to the other sessions (`TransferScore`: F.MKPE with the factory alignment
+minus with the session's own, paired per frame, as ``fiberhand calibrate
+transfer`` does).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fiberhand.glove import Glove
+from fiberhand.registration import TunnelTable
+from fiberhand.station.workflow import StationLimits, read_calibration_tables
+
+FloatArray = NDArray[np.float64]
+Transform = tuple[FloatArray, FloatArray]
+#: The glove id the demo's station writes and its x86 device is provisioned with.
+GLOVE_ID = "FH-DEMO-0001"
+STATION_ID = "demo-station"
+
+
+class DemoStageError(RuntimeError):
+    """A stage of the demo could not finish; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class FactoryRun:
+    """The station's outputs, read back."""
+
+    record: bytes
+    tables: dict[str, TunnelTable]  # as stored in the record
+    report: dict[str, Any]  # the station's summary (``--report``)
+    files: dict[str, Path]  # calibration, report, log, output
+    c3d: Path
+    glove_recording: Path
+    command: str
+    seconds: float
+
+
+class FactoryStation:
+    """``fiberhand calibrate factory`` started in the background; `wait` for its record.
+
+    Use as a context manager: leaving the block early (a later stage failed)
+    stops the station.
+    """
+
+    def __init__(self, out: Path, glove_recording: Path, c3d: Path,
+                 limits: StationLimits, sync: str = "auto") -> None:
+        folder = out / "calibration"
+        folder.mkdir(parents=True, exist_ok=True)
+        self.files = {"calibration": folder / "factory.calib.pb",
+                      "report": folder / "factory_report.json",
+                      "log": folder / "station_log.jsonl", "output": folder / "station.txt"}
+        for path in self.files.values():
+            path.unlink(missing_ok=True)  # nothing stale passes for this run's result
+        self.c3d, self.glove_recording = c3d, glove_recording
+        f = self.files
+        self.args = ["calibrate", "factory", "--glove", str(glove_recording), "--mocap", str(c3d),
+                     "--glove-id", GLOVE_ID, "--station-id", STATION_ID,
+                     "--out", str(f["calibration"]), "--log", str(f["log"]),
+                     "--report", str(f["report"]), "--sync", sync,
+                     "--limits", *(f"{k}={v}" for k, v in dataclasses.asdict(limits).items())]
+        self._output = f["output"].open("w", encoding="utf-8")
+        self.started = time.perf_counter()
+        self.proc = subprocess.Popen([sys.executable, "-m", "fiberhand", *self.args],
+                                     stdout=self._output, stderr=subprocess.STDOUT)
+
+    def __enter__(self) -> FactoryStation:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._output.close()
+
+    def wait(self) -> FactoryRun:
+        """The station's record; `DemoStageError` with its verdict when it wrote none."""
+        code = self.proc.wait()
+        seconds = time.perf_counter() - self.started
+        self._output.close()
+        text = self.files["output"].read_text(encoding="utf-8")
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        if code == 1:
+            fail = next((ln for ln in lines if ln.startswith("FAIL")), "FAIL")
+            raise DemoStageError(f"the factory calibration of {self.glove_recording.name} did not "
+                                 f"pass the station's limits ({fail}); see {self.files['output']}")
+        if code != 0:
+            raise DemoStageError(f"fiberhand calibrate factory stopped with exit status {code}: "
+                                 f"{lines[-1] if lines else 'no output'}")
+        record = self.files["calibration"].read_bytes()
+        tables, _ = read_calibration_tables(record, self.files["calibration"].name)
+        report = json.loads(self.files["report"].read_text(encoding="utf-8"))
+        return FactoryRun(record, tables, report, dict(self.files), self.c3d,
+                          self.glove_recording, "fiberhand " + shlex.join(self.args), seconds)
+
+
+@dataclass(frozen=True)
+class TransferScore:
+    """One session's range of motion: F.MKPE with the factory alignment and with its own."""
+
+    session: str
+    factory_fmkpe_mm: FloatArray  # (G,) NaN where unscored
+    own_fmkpe_mm: FloatArray
+    own_applied: dict[str, bool]  # which of the session's own corrections were applied
+
+    def as_dict(self) -> dict[str, Any]:
+        both = np.isfinite(self.factory_fmkpe_mm) & np.isfinite(self.own_fmkpe_mm)
+        diff = self.factory_fmkpe_mm[both] - self.own_fmkpe_mm[both]
+        return {"difference_mm": float(diff.mean()) if diff.size else None,
+                "abs_difference_mm": float(np.abs(diff).mean()) if diff.size else None,
+                "paired_frames": int(both.sum()),
+                "factory_alignment_fmkpe_mm": float(self.factory_fmkpe_mm[both].mean())
+                if diff.size else None,
+                "own_alignment_fmkpe_mm": float(self.own_fmkpe_mm[both].mean())
+                if diff.size else None,
+                "own_alignment_applied": self.own_applied}
+
+
+def _largest_gap_mm(glove: Glove, digit: str, a: Transform, b: Transform) -> float:
+    """Largest distance between the digit's tunnel points moved by ``a`` and by ``b``."""
+    pts = glove.tunnel(digit).points_mm
+    return float(np.linalg.norm(pts @ (a[0] - b[0]).T + (a[1] - b[1]), axis=1).max())
+
+
+def calibration_summary(run: FactoryRun, glove: Glove, truth_bias: Mapping[str, Transform],
+                        transfers: list[TransferScore]) -> dict[str, Any]:
+    """summary.json's ``calibration`` section (module docstring).
+
+    ``truth_bias``: the simulator's tunnel bias per digit (CAD -> true), for one
+    diagnostic only: how far the stored tunnels are from the true ones.
+    """
+    rep = run.report
+    per_digit = rep["alignment"]["per_digit"]
+    identity = (np.eye(3), np.zeros(3))
+    vs_truth = {}
+    for d, table in run.tables.items():
+        stored = table.alignment if table.alignment is not None else identity
+        vs_truth[d] = {"cad_mm": _largest_gap_mm(glove, d, identity, truth_bias[d]),
+                       "stored_mm": _largest_gap_mm(glove, d, stored, truth_bias[d])}
+    scored = [t.as_dict() for t in transfers]
+    diffs = [s["difference_mm"] for s in scored if s["difference_mm"] is not None]
+    return {
+        "c3d": str(run.c3d),
+        "glove_recording": str(run.glove_recording),
+        "command": run.command,
+        "files": {k: str(v) for k, v in run.files.items()},
+        "glove_id": rep["glove_id"], "station_id": rep["station_id"],
+        "calibration_id": rep["calibration_id"],
+        "seconds": run.seconds,
+        "time_sync": rep["inputs"]["time_sync"],
+        "range_of_motion_frames": rep["inputs"]["range_of_motion"]["frames"],
+        "scope": rep["alignment"]["scope"],
+        "rotation_deg": {d: v["rotation_deg"] for d, v in per_digit.items()},
+        "translation_mm": {d: v["translation_mm"] for d, v in per_digit.items()},
+        "displacement_mm": {d: v["displacement_mm"] for d, v in per_digit.items()},
+        "applied": {d: v["applied"] for d, v in per_digit.items()},
+        "marker_rms_mm": {"before": rep["alignment"]["rms_before_mm"],
+                          "after": rep["alignment"]["rms_after_mm"]},
+        "markers_used": rep["alignment"]["n_pairs"],
+        "markers_rejected": rep["alignment"]["n_rejected"],
+        "station_figures": {"before": rep["before"], "after": rep["after"]},
+        "limits": rep["limits"],
+        "tunnel_vs_truth_mm": vs_truth,
+        "transfer_difference_mm": float(np.mean(diffs)) if diffs else None,
+        "transfer": {t.session: s for t, s in zip(transfers, scored, strict=True)},
+    }
