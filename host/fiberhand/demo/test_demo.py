@@ -11,10 +11,10 @@ import pytest
 from fiberhand.cli import main
 from fiberhand.demo import DemoConfig, DemoStageError, run_demo
 from fiberhand.demo.factory import FactoryStation
-from fiberhand.station import StationLimits
 from fiberhand.glove import DIGITS
 from fiberhand.simulator.data import data_file
 from fiberhand.simulator.dataset import DatasetConfig
+from fiberhand.station import StationLimits
 
 WAVE = data_file("motion/leap/wave_hand11_right.npz")
 #: 11 s: the range of motion up to the pinky's pinch, the least the station accepts
