@@ -22,7 +22,6 @@ import json
 import shlex
 import subprocess
 import sys
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +57,6 @@ class FactoryRun:
     c3d: Path
     glove_recording: Path
     command: str
-    seconds: float
 
 
 class FactoryStation:
@@ -85,7 +83,6 @@ class FactoryStation:
                      "--report", str(f["report"]), "--sync", sync,
                      "--limits", *(f"{k}={v}" for k, v in dataclasses.asdict(limits).items())]
         self._output = f["output"].open("w", encoding="utf-8")
-        self.started = time.perf_counter()
         self.proc = subprocess.Popen([sys.executable, "-m", "fiberhand", *self.args],
                                      stdout=self._output, stderr=subprocess.STDOUT)
 
@@ -102,7 +99,6 @@ class FactoryStation:
     def wait(self) -> FactoryRun:
         """The station's record; `DemoStageError` with its verdict when it wrote none."""
         code = self.proc.wait()
-        seconds = time.perf_counter() - self.started
         self._output.close()
         text = self.files["output"].read_text(encoding="utf-8")
         lines = [ln for ln in text.splitlines() if ln.strip()]
@@ -117,7 +113,7 @@ class FactoryStation:
         tables, _ = read_calibration_tables(record, self.files["calibration"].name)
         report = json.loads(self.files["report"].read_text(encoding="utf-8"))
         return FactoryRun(record, tables, report, dict(self.files), self.c3d,
-                          self.glove_recording, "fiberhand " + shlex.join(self.args), seconds)
+                          self.glove_recording, "fiberhand " + shlex.join(self.args))
 
 
 @dataclass(frozen=True)
@@ -172,7 +168,7 @@ def calibration_summary(run: FactoryRun, glove: Glove, truth_bias: Mapping[str, 
         "files": {k: str(v) for k, v in run.files.items()},
         "glove_id": rep["glove_id"], "station_id": rep["station_id"],
         "calibration_id": rep["calibration_id"],
-        "seconds": run.seconds,
+        "seconds": rep["seconds"],  # the station's own run
         "time_sync": rep["inputs"]["time_sync"],
         "range_of_motion_frames": rep["inputs"]["range_of_motion"]["frames"],
         "scope": rep["alignment"]["scope"],

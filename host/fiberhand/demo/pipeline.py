@@ -476,7 +476,8 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings}
                        for c, res in passes.items()},
         "timing_s": {"simulate": t_sim, "base_pass_beside_station": t_base,
-                     "station": factory.seconds, "aligned_pass": t_aligned, "device": t_device},
+                     "station": factory.report["seconds"], "aligned_pass": t_aligned,
+                     "device": t_device},
     }
     from fiberhand.demo.plots import write_plots
 

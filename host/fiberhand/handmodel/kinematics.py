@@ -100,22 +100,32 @@ _THUMB_CHAIN_POINTS = (1, 2, 3)
 _FINGER_CHAIN_POINTS = (0, 1, 2, 3)
 
 
-def _rot_x(a: FloatArray) -> FloatArray:
+def _rotation(a: FloatArray, i: int, j: int) -> FloatArray:
+    """Rotation by ``a`` (any shape) in the (i, j) plane: R[i, i] = R[j, j] = cos a,
+    R[i, j] = -sin a, R[j, i] = sin a, 1 on the remaining axis; (..., 3, 3). Filled in
+    place rather than stacked: `forward` builds nine per call and this is its hot spot."""
+    a = np.asarray(a, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([o, z, z, z, c, -s, z, s, c], axis=-1).reshape(*np.shape(a), 3, 3)
+    r = np.zeros((*a.shape, 3, 3))
+    k = 3 - i - j
+    r[..., k, k] = 1.0
+    r[..., i, i] = c
+    r[..., j, j] = c
+    r[..., i, j] = -s
+    r[..., j, i] = s
+    return r
+
+
+def _rot_x(a: FloatArray) -> FloatArray:
+    return _rotation(a, 1, 2)
 
 
 def _rot_y(a: FloatArray) -> FloatArray:
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([c, z, s, z, o, z, -s, z, c], axis=-1).reshape(*np.shape(a), 3, 3)
+    return _rotation(a, 2, 0)
 
 
 def _rot_z(a: FloatArray) -> FloatArray:
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([c, -s, z, s, c, z, z, z, o], axis=-1).reshape(*np.shape(a), 3, 3)
+    return _rotation(a, 0, 1)
 
 
 def root_rotation(rx: float, ry: float, rz: float) -> FloatArray:
