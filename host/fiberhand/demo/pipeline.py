@@ -55,13 +55,15 @@ from fiberhand.evaluation import (
     EvaluationTable,
     SessionReference,
     SessionScores,
+    TruthScores,
+    score_against_truth,
     score_session,
     session_reference,
 )
 from fiberhand.firmware import FrameComparison, compare_frames, replay_session, summarize
 from fiberhand.firmware.replay import FirmwarePoses
 from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
-from fiberhand.handmodel import scale_hand
+from fiberhand.handmodel import N_LANDMARKS, scale_hand
 from fiberhand.parallel import ProgressFn, advancer, run_tasks
 from fiberhand.recording import read_session
 from fiberhand.reference import calibrate_placement, register_session, solve_session
@@ -129,6 +131,7 @@ class _Recorded:
     ik_ms_per_frame: float
     glove_frames: int
     firmware: _FirmwareRun | None
+    truth: dict[str, TruthScores]  # source (condition, "firmware", "mocap_reference") -> scores
 
 
 @dataclass(frozen=True)
@@ -155,6 +158,7 @@ class _Task:
 
     subject: int
     session: int
+    condition: str  # "base" or "aligned"
     own_alignment: bool = False  # estimate the session's own alignment (base pass)
     own_tables: Mapping[str, TunnelTable] | None = None  # re-run RoM on them (aligned pass)
     firmware: bool = False
@@ -186,9 +190,17 @@ def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, 
         refs[stem] = ref
         scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
         fw = None
+        truth = {task.condition: score_against_truth(session_data, reg.t_ns, posed.landmarks_mm)}
+        if references is None:  # the mocap's own distance from the hand, once
+            truth["mocap_reference"] = score_against_truth(session_data, ref.t_ns, np.array(
+                [r.fit.landmarks if r.status == "ok" and r.fit is not None
+                 else np.full((N_LANDMARKS, 3), np.nan) for r in ref.references]
+            ).reshape(-1, N_LANDMARKS, 3))
         if task.firmware:
             poses = replay_session(session_data, tables, shape, placement, fibers=True)
             fw = _firmware_run(poses, reg, posed, ref, next(iter(tables.values())).multiplier)
+            truth["firmware"] = score_against_truth(session_data, poses.t_ns,
+                                                    poses.solved_landmarks_mm)
             if task.snapshot and phase == "manipulation":
                 snapshot = _snapshot(stem, poses, fw.scores, ref)
         n_g = max(reg.t_ns.size, 1)
@@ -198,7 +210,7 @@ def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, 
             [float(x) for x in reg.shape_failed.mean(axis=0)],
             float(posed.iterations[np.isfinite(posed.theta[:, 0])].mean()),
             float(posed.converged.mean()), 1e3 * reg.seconds / n_g, 1e3 * posed.seconds / n_g,
-            int(reg.t_ns.size), fw))
+            int(reg.t_ns.size), fw, truth))
         if phase == "range_of_motion" and task.own_alignment:
             try:
                 own_alignment = estimate_tunnel_alignment(alignment_frames(reg, ref), DIGITS)
@@ -282,6 +294,28 @@ def _pass(folder: Path, config: DemoConfig, glove: Glove, tables: Mapping[str, T
           total: int, progress: ProgressFn | None) -> list[_SessionPass]:
     return run_tasks(_session_pass, [(folder, t, glove, tables, references) for t in tasks],
                      total=total, workers=config.workers, progress=progress)
+
+
+def _truth_summary(passes: Mapping[str, Sequence[_SessionPass]]) -> dict[str, Any]:
+    """Per source and phase: MKPE and F.MKPE against the simulator's true pose, pooled over
+    frames (the mocap reference's own row says how far the evaluation's "truth" is)."""
+    pooled: dict[str, dict[str, list[TruthScores]]] = {}
+    for results in passes.values():
+        for sp in results:
+            for rec in sp.recordings:
+                for source, scores in rec.truth.items():
+                    pooled.setdefault(source, {}).setdefault(rec.phase, []).append(scores)
+    out: dict[str, Any] = {}
+    for source, phases in pooled.items():
+        out[source] = {}
+        for phase, parts in phases.items():
+            mkpe = np.concatenate([p.mkpe_mm for p in parts])
+            fmkpe = np.concatenate([p.fmkpe_mm for p in parts])
+            ok = np.isfinite(fmkpe)
+            out[source][phase] = {"mkpe_mm": float(mkpe[ok].mean()) if ok.any() else None,
+                                  "fmkpe_mm": float(fmkpe[ok].mean()) if ok.any() else None,
+                                  "n_frames": int(ok.sum())}
+    return out
 
 
 def _placement_difference(a: HubPlacement, b: HubPlacement) -> dict[str, float]:
@@ -404,7 +438,7 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         base_tables = as_stored(build_tunnel_tables(g, cfg.multiplier))
         t0 = time.perf_counter()
         base = _pass(sessions, cfg, g, base_tables, None,
-                     [_Task(i, k, own_alignment=(i, k) != cfg.factory_session)
+                     [_Task(i, k, "base", own_alignment=(i, k) != cfg.factory_session)
                       for i, k in sessions_all],
                      2 * glove_frames + REFERENCE_WEIGHT * frames,
                      progress("reference, base tunnels"))
@@ -423,7 +457,7 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
                   if r["phase"] == "range_of_motion"}
     t0 = time.perf_counter()
     aligned = _pass(sessions, cfg, g, factory.tables, refs,
-                    [_Task(i, k, own_tables=own_tables.get((i, k)), firmware=True,
+                    [_Task(i, k, "aligned", own_tables=own_tables.get((i, k)), firmware=True,
                            snapshot=(i, k) == cfg.factory_session) for i, k in sessions_all],
                     2 * glove_frames + 2 * sum(rom_frames[(f"S{i:02d}", k)] for i, k in own_tables),
                     progress("reference and firmware on the factory tables; transfer"))
@@ -470,6 +504,7 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         "firmware": {**table.to_dict()["firmware"], "pooled": table.pooled()["firmware"],
                      "tables": "aligned", **_firmware_timing(aligned)},
         "fidelity": _fidelity_summary(aligned),
+        "truth": _truth_summary(passes),
         "calibration": calibration,
         "device": device,
         "self_calibration": _self_calibration_summary(g, cfg.dataset.model, manifest, base),

@@ -65,6 +65,11 @@ def test_summary_has_the_documented_keys(tiny) -> None:
         assert fw[phase]["n_frames"] == summary["reference"]["aligned"][phase]["n_frames"]
         assert fw[phase]["fmkpe_mm"] is not None
     assert fw["glove_frames"] == ds["glove_frames"] and fw["x86_replay_us_per_frame"] > 0
+    truth = summary["truth"]
+    assert set(truth) == {"base", "aligned", "firmware", "mocap_reference"}
+    for source in truth.values():
+        assert source["range_of_motion"]["n_frames"] > 0
+        assert 0.0 < source["range_of_motion"]["fmkpe_mm"] < 100.0
     fid = summary["fidelity"]
     assert set(fid) >= {"fingertip_diff_mm_p99", "fingertip_diff_mm_max",
                         "registration_index_agreement"}

@@ -48,8 +48,11 @@ from fiberhand.evaluation.metrics import (
 from fiberhand.evaluation.session import (
     SessionReference,
     SessionScores,
+    TruthScores,
+    score_against_truth,
     score_session,
     session_reference,
+    true_landmarks_hub,
 )
 from fiberhand.evaluation.table import CONDITIONS, PHASES, EvaluationTable
 
@@ -57,9 +60,10 @@ __all__ = [
     "CONDITIONS", "DIGIT_STARTS", "FREE_PARAMETERS", "MARKER_LABELS", "MARKER_SET",
     "MIN_SPREAD_MM", "PHASES", "TIP_INDEX", "EvaluationTable", "FiberToMarker", "FrameEvaluation",
     "HubAlignment", "KeypointErrors", "MarkerFit", "MarkerSpec", "MocapReference",
-    "ResolvedMarkers", "SessionReference", "SessionScores", "apply_rigid",
+    "ResolvedMarkers", "SessionReference", "SessionScores", "TruthScores", "apply_rigid",
     "closest_point_distance_mm", "digit_markers", "evaluate_frame", "fiber_to_marker_mm",
     "fit_hand_to_markers", "hub_alignment", "keypoint_errors", "marker_jacobians",
     "marker_positions", "markers_array", "mocap_reference", "resolve_markers", "score_frame",
-    "score_session", "session_reference", "with_digit_angles",
+    "score_against_truth", "score_session", "session_reference", "true_landmarks_hub",
+    "with_digit_angles",
 ]

@@ -9,6 +9,11 @@ side, so one reference scores every condition (base, aligned, firmware).
 
 `score_session` scores a glove output (per glove frame: registered fibers
 and IK landmarks, hub frame) against it, frame by frame at equal timestamps.
+
+`score_against_truth` scores landmarks against a simulated recording's true
+pose instead (its ``/truth/pose``: the subject's true bones, moved into the
+hub frame by the true hub pose): how far the output is from the hand, not
+from the mocap's estimate of it.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from numpy.typing import NDArray
 from fiberhand.evaluation.fit import DIGIT_STARTS, with_digit_angles
 from fiberhand.evaluation.frame import MocapReference, mocap_reference, score_frame
 from fiberhand.evaluation.markers import MARKER_SET, MarkerSet
+from fiberhand.evaluation.metrics import keypoint_errors
 from fiberhand.fiberpath import root_for_placement
 from fiberhand.glove import DIGITS, Glove
 from fiberhand.handmodel import N_LANDMARKS, HandShape
@@ -126,3 +132,38 @@ def score_session(reference: SessionReference, t_ns: NDArray[np.int64], fibers_m
             mkpe[g], fmkpe[g], tips[g] = kp.mkpe_mm, kp.fmkpe_mm, kp.per_finger_tip_mm
             per_landmark[g] = np.where(kp.used, kp.landmark_mm, np.nan)
     return SessionScores(t_ns, f2m, mkpe, fmkpe, tips, per_landmark)
+
+
+@dataclass(frozen=True)
+class TruthScores:
+    """Per frame (G): MKPE and F.MKPE against the true pose, NaN where either side has none."""
+
+    t_ns: NDArray[np.int64]
+    mkpe_mm: FloatArray
+    fmkpe_mm: FloatArray
+
+
+def true_landmarks_hub(session: Session) -> FloatArray:
+    """The true landmarks (T, 21, 3) in the hub frame (NaN where the recording has no pose)."""
+    r = session.world_from_hub[:, :3, :3]
+    t = session.world_from_hub[:, :3, 3]
+    # p_hub = R^T (p_world - t), per frame.
+    return np.einsum("tji,tkj->tki", r, session.landmarks_mm - t[:, None, :])
+
+
+def score_against_truth(session: Session, t_ns: NDArray[np.int64],
+                        landmarks_mm: FloatArray) -> TruthScores:
+    """Landmarks (G, 21, 3, hub frame, at ``t_ns``) against ``session``'s true pose at equal
+    timestamps; every landmark counts (the truth has no occlusion)."""
+    truth = true_landmarks_hub(session)
+    where = np.searchsorted(session.t_ns, t_ns)
+    n_g = t_ns.size
+    mkpe, fmkpe = np.full(n_g, np.nan), np.full(n_g, np.nan)
+    for g in range(n_g):
+        k = int(where[g])
+        if (k >= session.t_ns.size or session.t_ns[k] != t_ns[g] or not session.has_pose[k]
+                or not np.all(np.isfinite(landmarks_mm[g]))):
+            continue
+        kp = keypoint_errors(landmarks_mm[g], truth[k])
+        mkpe[g], fmkpe[g] = kp.mkpe_mm, kp.fmkpe_mm
+    return TruthScores(t_ns, mkpe, fmkpe)

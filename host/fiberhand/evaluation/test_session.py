@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fiberhand.evaluation import score_session, session_reference
+from fiberhand.evaluation import score_against_truth, score_session, session_reference
 from fiberhand.glove import load_glove
 from fiberhand.simulator._synthetic import short_session
 from fiberhand.simulator.sensor import ErrorModel
@@ -67,3 +67,18 @@ def test_a_recording_without_the_marker_set_is_refused(clean) -> None:
         "x_" + n if n == "index_distal" else n for n in s.metadata.marker_names))
     with pytest.raises(ValueError, match="index_distal"):
         session_reference(dataclasses.replace(s, metadata=meta), GLOVE, subject.true_shape)
+
+
+def test_against_the_truth_an_offset_scores_its_offset_and_missing_frames_are_nan(clean) -> None:
+    _, s, _ = clean
+    truth = _truth_in_hub(s)  # the oracle: the 4x4 inverse, not the library's R^T (p - t)
+    exact = score_against_truth(s, s.t_ns, truth)
+    assert np.nanmax(exact.mkpe_mm) < 1e-9 and np.nanmax(exact.fmkpe_mm) < 1e-9
+    shifted = score_against_truth(s, s.t_ns, truth + np.array([0.0, 3.0, 4.0]))
+    np.testing.assert_allclose(shifted.mkpe_mm[s.has_pose], 5.0, atol=1e-9)
+    np.testing.assert_allclose(shifted.fmkpe_mm[s.has_pose], 5.0, atol=1e-9)
+    lost = truth.copy()
+    lost[0, 3] = np.nan  # an unsolved frame
+    missing = score_against_truth(s, s.t_ns + 1, truth)  # no pose at t + 1 ns
+    assert np.isnan(score_against_truth(s, s.t_ns, lost).mkpe_mm[0])
+    assert np.isnan(missing.mkpe_mm).all()
