@@ -25,12 +25,14 @@
    factory write) and verified, then per don its wearer (a user-level
    write) and every recording replayed through the device over the link,
    held bit for bit against ``fh_replay``.
-6. Tables I and II (base, aligned, firmware), ``summary.json`` and the plots.
+6. Tables I and II (base, aligned, firmware), the errors against the
+   simulator's true pose, ``summary.json`` and the plots.
 
 Only the recordings cross between stages: the glove side reads wavelength
 frames, the evaluation reads mocap frames (the station reads the C3D); the
-simulator's truth is used for diagnostics (``tunnel_vs_truth_mm``, the
-self-calibration against the true hub seat), never by the pipeline.
+simulator's truth is used for the evaluation against the true pose
+(``truth``) and diagnostics (``tunnel_vs_truth_mm``, the self-calibration
+against the true hub seat), never by the pipeline.
 """
 
 from __future__ import annotations
