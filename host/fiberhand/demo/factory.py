@@ -67,7 +67,7 @@ class FactoryStation:
     """
 
     def __init__(self, out: Path, glove_recording: Path, c3d: Path,
-                 limits: StationLimits, sync: str = "auto") -> None:
+                 limits: StationLimits) -> None:
         folder = out / "calibration"
         folder.mkdir(parents=True, exist_ok=True)
         self.files = {"calibration": folder / "factory.calib.pb",
@@ -80,7 +80,7 @@ class FactoryStation:
         self.args = ["calibrate", "factory", "--glove", str(glove_recording), "--mocap", str(c3d),
                      "--glove-id", GLOVE_ID, "--station-id", STATION_ID,
                      "--out", str(f["calibration"]), "--log", str(f["log"]),
-                     "--report", str(f["report"]), "--sync", sync,
+                     "--report", str(f["report"]),
                      "--limits", *(f"{k}={v}" for k, v in dataclasses.asdict(limits).items())]
         self._output = f["output"].open("w", encoding="utf-8")
         self.proc = subprocess.Popen([sys.executable, "-m", "fiberhand", *self.args],

@@ -43,7 +43,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,9 +97,6 @@ class DemoConfig:
     #: What the station accepts (its tunnel limits also judge each session's own
     #: alignment in the transfer).
     station_limits: StationLimits = field(default_factory=StationLimits)
-    #: The station's clock mode (``--sync``): "auto" cross-correlates; a capture too
-    #: short or too still to correlate needs "shared" (the simulator's clocks are).
-    station_sync: Literal["auto", "shared", "xcorr"] = "auto"
     workers: int | None = None
 
 
@@ -414,6 +411,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     out = Path(out_dir)
     sessions = out / "sessions"
     started = time.perf_counter()
+    ds = cfg.dataset
+    sessions_all = [(i, k) for i in range(ds.n_subjects) for k in range(ds.n_sessions)]
+    if cfg.factory_session not in sessions_all:
+        raise ValueError(f"factory session {cfg.factory_session} is not in the dataset")
 
     def progress(label: str) -> ProgressFn | None:
         return stage_progress(label) if stage_progress is not None else None
@@ -424,14 +425,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     glove_frames = sum(r["glove_frames"] for r in manifest["recordings"])
     t_sim = time.perf_counter() - started
 
-    ds = cfg.dataset
-    sessions_all = [(i, k) for i in range(ds.n_subjects) for k in range(ds.n_sessions)]
-    if cfg.factory_session not in sessions_all:
-        raise ValueError(f"factory session {cfg.factory_session} is not in the dataset")
     factory_paths = _paths(sessions, *cfg.factory_session)
     factory_rom = factory_paths["range_of_motion"]
     with FactoryStation(out, factory_rom, factory_rom.with_suffix(".c3d"),
-                        cfg.station_limits, cfg.station_sync) as station:
+                        cfg.station_limits) as station:
         station_progress = progress(f"factory station: fiberhand calibrate factory "
                                     f"{factory_rom.with_suffix('.c3d').name} (beside the base "
                                     f"pass; {station.files['output']})")
