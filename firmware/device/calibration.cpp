@@ -8,6 +8,8 @@
 #include "registration/register.hpp"
 #include "fiberhand/v1/device.pb.h"
 
+static_assert(fh::kFactoryDigestBytes == fh::kDigestBytes, "the factory digest is a SHA-256");
+
 namespace fh {
 namespace {
 
@@ -126,7 +128,7 @@ CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
   for (bool s : ctx.seen) all = all && s;
   if (!all) return CalibrationStatus::kMissingTable;
   for (const TunnelTableView& t : out->tables) {
-    if (t.multiplier > kMaxRegisterMultiplier || t.n_points > kMaxRegisterTemplate) {
+    if (!registrable(t)) {
       return CalibrationStatus::kTableTooLarge;
     }
   }

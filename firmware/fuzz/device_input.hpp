@@ -12,6 +12,7 @@
 
 #include "device/device.hpp"
 #include "tests/golden_io.hpp"
+#include "tests/test_identity.hpp"
 
 namespace fh::fuzz {
 
@@ -28,16 +29,7 @@ inline void fuzz_random(uint8_t* out, size_t n) {
 
 // The glove of the checked-in goldens.
 inline DeviceIdentity fuzz_identity() {
-  DeviceIdentity id{};
-  id.hardware_version = "FH-MCU rev A";
-  id.firmware_version = "0.1.0";
-  id.build_id = "fuzz";
-  const char glove[] = "FH-L1-0042";
-  for (size_t i = 0; i + 1 < sizeof glove; ++i) id.glove_id[i] = static_cast<uint8_t>(glove[i]);
-  id.left = false;
-  id.unlock_secret = kFuzzSecret;
-  id.random = fuzz_random;
-  return id;
+  return test::golden_glove_identity("FH-MCU rev A", "fuzz", kFuzzSecret, fuzz_random);
 }
 
 // golden/calibration.bin ("FHGC", version, count, u32 size, the record).

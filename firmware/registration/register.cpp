@@ -198,7 +198,7 @@ Registration register_fiber(const Vec3P* points, int n, const TunnelTableView& t
     out.status = RegisterStatus::kBadFiber;
     return out;
   }
-  if (table.multiplier > kMaxRegisterMultiplier || table.n_points > kMaxRegisterTemplate) {
+  if (!registrable(table)) {
     Registration out;
     out.status = RegisterStatus::kTableTooLarge;
     return out;

@@ -28,6 +28,12 @@ static_assert(kMaxRegisterMultiplier <= kMaxMultiplier && kMaxRegisterTemplate <
                   kMaxRegisterTemplate <= kKabschMaxPoints,
               "the device's bounds lie inside the table format's and Kabsch's");
 constexpr int kMaxFiberUpsampled = (kMaxFiberPoints - 1) * kMaxRegisterMultiplier + 1;
+
+// Whether the device's workspaces hold a registration on this table (larger
+// tables are refused as kTableTooLarge, already when a calibration is written).
+constexpr bool registrable(const TunnelTableView& t) {
+  return t.multiplier <= kMaxRegisterMultiplier && t.n_points <= kMaxRegisterTemplate;
+}
 // Candidates scored per frame; more relative minima than this keep the
 // lowest-misfit ones (a fiber in a tunnel shows a handful).
 constexpr int kMaxCandidates = 32;

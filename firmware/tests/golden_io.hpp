@@ -11,6 +11,7 @@
 
 #include "handmodel/forward.hpp"
 #include "ik/ik.hpp"
+#include "tests/le_fields.hpp"
 
 namespace fh::test {
 
@@ -25,15 +26,6 @@ inline std::vector<uint8_t> read_golden(const std::string& name) {
   return read_file(std::string(FH_GOLDEN_DIR) + "/" + name);
 }
 #endif
-
-// The next field at p (the goldens are little-endian, as x86 and Cortex-M).
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);
-  p += sizeof v;
-  return v;
-}
 
 // The hand shape block of fk.bin / ik.bin (HandShapeQ field order).
 inline HandShapeQ get_shape(const uint8_t*& p) {

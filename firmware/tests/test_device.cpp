@@ -15,6 +15,7 @@
 #include "device/device.hpp"
 #include "generated/fiber_constants.hpp"
 #include "tests/golden_io.hpp"
+#include "tests/test_identity.hpp"
 
 namespace {
 
@@ -29,20 +30,9 @@ constexpr uint8_t kSecret[fh::kUnlockSecretBytes] = {
     0x5e, 0x11, 0xa3, 0x07, 0x9c, 0x42, 0xd8, 0x6b, 0x2f, 0x90, 0x14, 0xe7, 0x3a, 0xc5, 0x58, 0x01,
     0x7d, 0xb6, 0x29, 0xf4, 0x83, 0x0e, 0x61, 0x9a, 0xcc, 0x35, 0x72, 0x1b, 0xe0, 0x4f, 0x86, 0xd3};
 
-// Deterministic "entropy" for the tests: a counter through a mixer.
-void test_random(uint8_t* out, size_t n) {
-  static uint32_t state = 0x9E3779B9U;
-  for (size_t i = 0; i < n; ++i) {
-    state = state * 1664525U + 1013904223U;
-    out[i] = static_cast<uint8_t>(state >> 24);
-  }
-}
-
 fh::DeviceIdentity identity() {
-  fh::DeviceIdentity id{"FH-MCU rev A", "0.1.0", "test", {}, false, kSecret, test_random};
-  const char glove[] = "FH-L1-0042";
-  std::memcpy(id.glove_id, glove, sizeof glove - 1);
-  return id;
+  return fh::test::golden_glove_identity("FH-MCU rev A", "test", kSecret,
+                                         fh::test::counter_random);
 }
 
 std::vector<uint8_t> calibration_golden() {

@@ -300,9 +300,6 @@ UsbControlResult usb_handle_setup(const UsbIdentity& identity, const UsbState& s
   return stall;
 }
 
-UsbBytes usb_device_descriptor() { return {kDevice.data, kDeviceBytes}; }
-UsbBytes usb_configuration_descriptor() { return {kConfiguration.data, kConfigurationBytes}; }
-UsbBytes usb_bos_descriptor() { return {kBos.data, kBosBytes}; }
 UsbBytes usb_ms_os_descriptor_set() { return {kMsOsSet.data, kMsOsSetBytes}; }
 
 }  // namespace fh

@@ -82,14 +82,11 @@ struct UsbIdentity {
 UsbControlResult usb_handle_setup(const UsbIdentity& identity, const UsbState& state,
                                   const UsbSetup& setup, uint8_t* out, size_t cap);
 
-// The constant descriptors, for tests and for the platform layer.
+// The MS OS 2.0 descriptor set (its size is in the BOS descriptor), for tests.
 struct UsbBytes {
   const uint8_t* data;
   size_t size;
 };
-UsbBytes usb_device_descriptor();
-UsbBytes usb_configuration_descriptor();  // with its interface and endpoint descriptors
-UsbBytes usb_bos_descriptor();            // with its capabilities
 UsbBytes usb_ms_os_descriptor_set();
 
 }  // namespace fh

@@ -377,8 +377,7 @@ def _save_poses(path: Path, poses: list[Any]) -> None:
 
 def _link_report(dev: Any) -> str:
     c, h = dev.link_counters, dev.counters_seen
-    damaged = c.oversized + c.cobs_errors + c.length_errors + c.crc_errors
-    return (f"link: {h.commands} commands, {h.retries} resent, {damaged} damaged frames "
+    return (f"link: {h.commands} commands, {h.retries} resent, {c.damaged} damaged frames "
             f"dropped, {c.lost} frames lost")
 
 

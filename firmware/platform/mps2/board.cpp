@@ -153,25 +153,6 @@ void print_uint(uint64_t v) {
   print(digits + i);
 }
 
-void print_int(int64_t v) {
-  if (v < 0) {
-    print("-");
-    print_uint(static_cast<uint64_t>(-(v + 1)) + 1);
-  } else {
-    print_uint(static_cast<uint64_t>(v));
-  }
-}
-
-void print_hex(const uint8_t* bytes, size_t n) {
-  static const char kDigits[] = "0123456789abcdef";
-  char two[3] = {};
-  for (size_t i = 0; i < n; ++i) {
-    two[0] = kDigits[bytes[i] >> 4];
-    two[1] = kDigits[bytes[i] & 15];
-    print(two);
-  }
-}
-
 void uart_init() {
   uart().bauddiv = kSysClockHz / kBaud;
   uart().ctrl = 0x3;  // TX and RX enabled, no interrupts
@@ -237,7 +218,6 @@ size_t stack_depth() {
   return static_cast<size_t>(__stack_top - sp) * sizeof(uint32_t);
 }
 
-size_t stack_size() { return static_cast<size_t>(__stack_top - __stack_bottom) * sizeof(uint32_t); }
 
 }  // namespace fh::mps2
 

@@ -33,8 +33,6 @@ int sh_arguments(char* buf, size_t cap, const char** argv, int max_args);
 // Text on QEMU's semihosting console (its stderr).
 void print(const char* text);
 void print_uint(uint64_t v);
-void print_int(int64_t v);
-void print_hex(const uint8_t* bytes, size_t n);
 
 // --- CMSDK APB UART0: the device link.
 void uart_init();
@@ -53,6 +51,5 @@ size_t stack_high_water();
 // Bytes from the top to the caller's stack pointer: an entry point called
 // next uses stack_high_water() - stack_depth() (measured at the call site).
 size_t stack_depth();
-size_t stack_size();
 
 }  // namespace fh::mps2

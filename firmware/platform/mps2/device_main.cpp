@@ -16,6 +16,7 @@
 // 2 bad arguments, 3 the --power-cut-after budget ran out, 4 a fault.
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 
 #include "device/device.hpp"
 #include "device/link_server.hpp"
@@ -33,13 +34,6 @@ int g_entropy = -1;
 void fill_random(uint8_t* out, size_t n) {
   // No entropy: never hand out a guessable challenge.
   if (g_entropy < 0 || !fh::mps2::sh_read(g_entropy, out, n)) __builtin_trap();
-}
-
-bool equal(const char* a, const char* b) {
-  size_t i = 0;
-  for (; a[i] != '\0' && a[i] == b[i]; ++i) {
-  }
-  return a[i] == b[i];
 }
 
 // 64 hex digits (surrounding whitespace allowed), as fiberhand-fw-sim reads it.
@@ -87,21 +81,21 @@ int fh::mps2::app_main() {
   bool cut = false;
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
-    if (equal(argv[i], "--flash") && has_value) {
+    if (std::strcmp(argv[i], "--flash") == 0 && has_value) {
       flash_path = argv[++i];
-    } else if (equal(argv[i], "--glove-id") && has_value) {
+    } else if (std::strcmp(argv[i], "--glove-id") == 0 && has_value) {
       glove = argv[++i];
-    } else if (equal(argv[i], "--secret-file") && has_value) {
+    } else if (std::strcmp(argv[i], "--secret-file") == 0 && has_value) {
       if (!read_secret(argv[++i], g_secret)) {
         fh::mps2::print("fiberhand-mps2: the secret file does not hold a 64-hex-digit secret\n");
         return 2;
       }
       id.unlock_secret = g_secret;
-    } else if (equal(argv[i], "--entropy") && has_value) {
+    } else if (std::strcmp(argv[i], "--entropy") == 0 && has_value) {
       entropy = argv[++i];
-    } else if (equal(argv[i], "--left")) {
+    } else if (std::strcmp(argv[i], "--left") == 0) {
       id.left = true;
-    } else if (equal(argv[i], "--power-cut-after") && has_value) {
+    } else if (std::strcmp(argv[i], "--power-cut-after") == 0 && has_value) {
       if (!parse_count(argv[++i], &cut_after)) return usage();
       cut = true;
     } else {

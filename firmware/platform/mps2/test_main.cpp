@@ -21,9 +21,12 @@
 #include "numerics/fixed_math.hpp"
 #include "platform/mps2/board.hpp"
 #include "store/store.hpp"
+#include "tests/le_fields.hpp"
+#include "tests/test_identity.hpp"
 
 namespace {
 
+using fh::test::get;
 using fh::mps2::print;
 using fh::mps2::print_uint;
 
@@ -58,14 +61,6 @@ size_t read_golden(const char* name) {
                   fh::mps2::sh_read(h, g_file, static_cast<size_t>(len));
   fh::mps2::sh_close(h);
   return ok ? static_cast<size_t>(len) : 0;
-}
-
-template <typename T>
-T get(const uint8_t*& p) {
-  T v;
-  std::memcpy(&v, p, sizeof v);
-  p += sizeof v;
-  return v;
 }
 
 bool hex_equal(const uint8_t* bytes, size_t n, const char* hex) {
@@ -203,18 +198,8 @@ using DeviceFlash = fh::RamFlash<2 * kSlot, kSector>;
 DeviceFlash g_flash;
 constexpr uint8_t kSecret[fh::kUnlockSecretBytes] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
 
-void counter_random(uint8_t* out, size_t n) {
-  static uint32_t state = 0x9E3779B9U;
-  for (size_t i = 0; i < n; ++i) {
-    state = state * 1664525U + 1013904223U;
-    out[i] = static_cast<uint8_t>(state >> 24);
-  }
-}
-
 fh::DeviceIdentity identity() {
-  fh::DeviceIdentity id{"mps2 test", "0.1.0", "test", {}, false, kSecret, counter_random};
-  std::memcpy(id.glove_id, "FH-L1-0042", 10);
-  return id;
+  return fh::test::golden_glove_identity("mps2 test", "test", kSecret, fh::test::counter_random);
 }
 
 uint8_t g_command[fh::kLinkMaxPayload];

@@ -119,14 +119,16 @@ class PoseEncoder:
         pos_scale = 2.0**-POS_BITS
         landmarks = np.array(_require(pose, "landmarks_q16", 3 * N_LANDMARKS)) * pos_scale
         rms = np.array(_require(pose, "digit_rms_q16", n)) * pos_scale
+        detail = _require(pose, "detail", n)
+        start_index = _require(pose, "start_index", n)
         flat: dict[str, float | int] = {
             "t_ns": int(pose.t_ns), "solved": int(pose.solved),
             "converged": int(pose.converged), "iterations": int(pose.iterations),
             "pipeline_us": int(pose.pipeline_us)}
         for d, name in enumerate(DIGITS):
             flat[f"status_{name}"] = status[d]
-            flat[f"detail_{name}"] = _require(pose, "detail", n)[d]
-            flat[f"start_index_{name}"] = _require(pose, "start_index", n)[d]
+            flat[f"detail_{name}"] = detail[d]
+            flat[f"start_index_{name}"] = start_index[d]
             flat[f"rms_{name}"] = float(rms[d])
         flat.update({p: float(v) for p, v in zip(PARAMETER_NAMES, theta, strict=True)})
         for k, name in enumerate(LANDMARK_NAMES):
@@ -190,18 +192,6 @@ class CanPose:
     landmarks_mm: FloatArray
     lost_before: int
     received_s: float
-
-    @property
-    def root_rotation_rad(self) -> FloatArray:
-        return self.theta[0:3]
-
-    @property
-    def root_translation_mm(self) -> FloatArray:
-        return self.theta[3:6]
-
-    @property
-    def joints_rad(self) -> FloatArray:
-        return self.theta[6:]
 
     def to_json(self) -> dict[str, Any]:
         return {"counter": self.counter, "t_ns": self.t_ns, "solved": self.solved,

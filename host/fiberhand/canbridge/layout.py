@@ -53,14 +53,6 @@ class Format:
     def factor(self) -> float:
         return 2.0**-self.fraction
 
-    @property
-    def minimum(self) -> float:
-        return -(2.0 ** (self.bits - 1)) * self.factor
-
-    @property
-    def maximum(self) -> float:
-        return (2.0 ** (self.bits - 1) - 1) * self.factor
-
 
 #: Angles: the firmware's Q3.28 rad without its 12 lowest bits.
 ANGLE = Format(20, ANGLE_BITS - 12, "rad")

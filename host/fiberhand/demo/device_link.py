@@ -33,7 +33,6 @@ from fiberhand.device.simdevice import SimDevice
 from fiberhand.firmware.encode import theta_value
 from fiberhand.glove import HubPlacement
 from fiberhand.handmodel import scale_hand
-from fiberhand.recording import read_session
 
 
 @dataclass(frozen=True)
@@ -43,6 +42,8 @@ class DeviceDon:
     session: str  # e.g. S00_session0
     recordings: Sequence[Path]
     placement: HubPlacement
+    hand_length_mm: float
+    hand_breadth_mm: float
     fh_replay_theta: Sequence[NDArray[np.float64]]  # per recording, (G, 28)
 
 
@@ -91,11 +92,10 @@ def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequenc
     _fiberhand([*port, "verify", factory_file], log)
     writes = 1
     for don in dons:
-        meta = read_session(don.recordings[0]).metadata
-        shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
+        shape = scale_hand(don.hand_length_mm, don.hand_breadth_mm)
         calib = folder / f"{don.session}.calib.pb"
         calib.write_bytes(with_user_part(factory.record, shape, don.placement,
-                                         meta.hand_length_mm, meta.hand_breadth_mm))
+                                         don.hand_length_mm, don.hand_breadth_mm))
         _fiberhand([*port, "write-calib", str(calib)], log)
         writes += 1
         for path, want in zip(don.recordings, don.fh_replay_theta, strict=True):

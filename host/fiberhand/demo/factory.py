@@ -33,10 +33,16 @@ from numpy.typing import NDArray
 
 from fiberhand.glove import Glove
 from fiberhand.registration import TunnelTable
-from fiberhand.station.workflow import StationLimits, read_calibration_tables
+from fiberhand.station.workflow import (
+    IDENTITY,
+    PairedDifference,
+    StationLimits,
+    Transform,
+    read_calibration_tables,
+    tunnel_move_mm,
+)
 
 FloatArray = NDArray[np.float64]
-Transform = tuple[FloatArray, FloatArray]
 #: The glove id the demo's station writes and its x86 device is provisioned with.
 GLOVE_ID = "FH-DEMO-0001"
 STATION_ID = "demo-station"
@@ -126,22 +132,14 @@ class TransferScore:
     own_applied: dict[str, bool]  # which of the session's own corrections were applied
 
     def as_dict(self) -> dict[str, Any]:
-        both = np.isfinite(self.factory_fmkpe_mm) & np.isfinite(self.own_fmkpe_mm)
-        diff = self.factory_fmkpe_mm[both] - self.own_fmkpe_mm[both]
-        return {"difference_mm": float(diff.mean()) if diff.size else None,
-                "abs_difference_mm": float(np.abs(diff).mean()) if diff.size else None,
-                "paired_frames": int(both.sum()),
-                "factory_alignment_fmkpe_mm": float(self.factory_fmkpe_mm[both].mean())
-                if diff.size else None,
-                "own_alignment_fmkpe_mm": float(self.own_fmkpe_mm[both].mean())
-                if diff.size else None,
+        d = PairedDifference.of(self.factory_fmkpe_mm, self.own_fmkpe_mm)
+        some = d.frames > 0
+        return {"difference_mm": d.mean_mm if some else None,
+                "abs_difference_mm": d.mean_abs_mm if some else None,
+                "paired_frames": d.frames,
+                "factory_alignment_fmkpe_mm": d.a_mean_mm if some else None,
+                "own_alignment_fmkpe_mm": d.b_mean_mm if some else None,
                 "own_alignment_applied": self.own_applied}
-
-
-def _largest_gap_mm(glove: Glove, digit: str, a: Transform, b: Transform) -> float:
-    """Largest distance between the digit's tunnel points moved by ``a`` and by ``b``."""
-    pts = glove.tunnel(digit).points_mm
-    return float(np.linalg.norm(pts @ (a[0] - b[0]).T + (a[1] - b[1]), axis=1).max())
 
 
 def calibration_summary(run: FactoryRun, glove: Glove, truth_bias: Mapping[str, Transform],
@@ -153,12 +151,11 @@ def calibration_summary(run: FactoryRun, glove: Glove, truth_bias: Mapping[str, 
     """
     rep = run.report
     per_digit = rep["alignment"]["per_digit"]
-    identity = (np.eye(3), np.zeros(3))
     vs_truth = {}
     for d, table in run.tables.items():
-        stored = table.alignment if table.alignment is not None else identity
-        vs_truth[d] = {"cad_mm": _largest_gap_mm(glove, d, identity, truth_bias[d]),
-                       "stored_mm": _largest_gap_mm(glove, d, stored, truth_bias[d])}
+        stored = table.alignment if table.alignment is not None else IDENTITY
+        vs_truth[d] = {"cad_mm": tunnel_move_mm(glove, d, IDENTITY, truth_bias[d]),
+                       "stored_mm": tunnel_move_mm(glove, d, stored, truth_bias[d])}
     scored = [t.as_dict() for t in transfers]
     diffs = [s["difference_mm"] for s in scored if s["difference_mm"] is not None]
     return {

@@ -78,6 +78,7 @@ from fiberhand.station.workflow import (
     aligned_tables,
     alignment_frames,
     as_stored,
+    condition_run,
     judge_alignment,
 )
 
@@ -138,6 +139,7 @@ class _SessionPass:
     recordings: list[_Recorded]
     references: dict[str, SessionReference]
     placement: HubPlacement  # self-calibrated on the range-of-motion recording
+    hand_mm: tuple[float, float]  # the wearer's measured hand length and breadth
     own_alignment: TunnelAlignment | None = None  # base pass, sessions other than the factory's
     own_scores: SessionScores | None = None  # aligned pass: RoM on the session's own alignment
     snapshot: PoseSnapshot | None = None  # aligned pass, factory session: a manipulation frame
@@ -216,13 +218,11 @@ def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, 
             except ValueError:  # too few markers: no transfer figure from this session
                 own_alignment = None
         if phase == "range_of_motion" and task.own_tables is not None:
-            own = register_session(session_data, glove.fiber, task.own_tables,
-                                   progress=advancer())
-            own_placement = calibrate_placement(own, shape, glove.hub.placement)
-            own_posed = solve_session(own, shape, own_placement, progress=advancer())
-            own_scores = score_session(ref, own.t_ns, own.fibers_mm, own.ok,
-                                       own_posed.landmarks_mm)
-    return _SessionPass(out, refs, placement, own_alignment, own_scores, snapshot)
+            own_scores = condition_run(session_data, glove, shape, task.own_tables, ref,
+                                       register_progress=advancer(),
+                                       ik_progress=advancer()).scores
+    return _SessionPass(out, refs, placement, (meta.hand_length_mm, meta.hand_breadth_mm),
+                        own_alignment, own_scores, snapshot)
 
 
 def _firmware_run(fw: FirmwarePoses, reg: Any, posed: Any, ref: SessionReference,
@@ -265,11 +265,12 @@ def _rom(sp: _SessionPass) -> _Recorded:
 def _device_dons(sessions: Path, passes: Sequence[_SessionPass]) -> list[DeviceDon]:
     dons = []
     for sp in passes:
-        recs = [r for r in sp.recordings if r.firmware is not None]
-        if recs:
-            dons.append(DeviceDon(_name(recs[0].subject, recs[0].session),
-                                  [sessions / f"{r.stem}.mcap" for r in recs], sp.placement,
-                                  [r.firmware.theta for r in recs if r.firmware is not None]))
+        runs = [(r, r.firmware) for r in sp.recordings if r.firmware is not None]
+        if runs:
+            first = runs[0][0]
+            dons.append(DeviceDon(_name(first.subject, first.session),
+                                  [sessions / f"{r.stem}.mcap" for r, _ in runs], sp.placement,
+                                  *sp.hand_mm, [fw.theta for _, fw in runs]))
     return dons
 
 
@@ -447,11 +448,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
             station_progress(1, 1)
     refs = {k: v for sp in base for k, v in sp.references.items()}
     multiplier = next(iter(factory.tables.values())).multiplier
-    own_tables = {
-        (i, k): aligned_tables(g, sp.own_alignment,
-                               judge_alignment(g, sp.own_alignment, cfg.station_limits),
-                               multiplier)
-        for (i, k), sp in zip(sessions_all, base, strict=True) if sp.own_alignment is not None}
+    own = {(i, k): (sp.own_alignment, judge_alignment(g, sp.own_alignment, cfg.station_limits))
+           for (i, k), sp in zip(sessions_all, base, strict=True) if sp.own_alignment is not None}
+    own_tables = {key: aligned_tables(g, alignment, verdicts, multiplier)
+                  for key, (alignment, verdicts) in own.items()}
     rom_frames = {(r["subject"], r["session"]): r["glove_frames"] for r in manifest["recordings"]
                   if r["phase"] == "range_of_motion"}
     t0 = time.perf_counter()
@@ -464,10 +464,9 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     passes = {"base": base, "aligned": aligned}
     table = _table(passes)
     transfers = [TransferScore(_name(i, k), _rom(sp).scores.fmkpe_mm, sp.own_scores.fmkpe_mm,
-                               {d: v["applied"] for d, v in judge_alignment(
-                                   g, base_sp.own_alignment, cfg.station_limits).items()})
-                 for (i, k), sp, base_sp in zip(sessions_all, aligned, base, strict=True)
-                 if sp.own_scores is not None and base_sp.own_alignment is not None]
+                               {d: v["applied"] for d, v in own[(i, k)][1].items()})
+                 for (i, k), sp in zip(sessions_all, aligned, strict=True)
+                 if sp.own_scores is not None]
     calibration = calibration_summary(
         factory, g, glove_instance(g, int(manifest["glove"]["glove_seed"]), ds.model).tunnel_bias,
         transfers)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -60,15 +61,33 @@ def calibration_record(glove_id: str, tables: Mapping[str, TunnelTable], shape: 
         schema=SCHEMA, glove_id=glove_id_bytes(glove_id),
         handedness=pb.HANDEDNESS_RIGHT if handedness == "right" else pb.HANDEDNESS_LEFT,
         tables=[pb.TunnelTable(digit=i, fhtt=tables[d].to_bytes()) for i, d in enumerate(DIGITS)],
-        placement=np.frombuffer(placement_bytes(placement), "<i4").tolist(),
-        hand_shape=np.frombuffer(shape_bytes(shape), "<i4").tolist(),
-        hand_length_q16=int(quantize(hand_length_mm, POS_BITS)),
-        hand_breadth_q16=int(quantize(hand_breadth_mm, POS_BITS)),
         alignment=pb.AlignmentProvenance(
             source=p.source, rotation_udeg=int(round(p.rotation_deg * 1e6)),
             translation_um=int(round(p.translation_mm * 1e3)), unix_time_s=p.unix_time_s,
             station_id=p.station_id))
+    _set_user_part(rec, shape, placement, hand_length_mm, hand_breadth_mm)
     return bytes(rec.SerializeToString())
+
+
+def _set_user_part(rec: Any, shape: HandShape, placement: HubPlacement, hand_length_mm: float,
+                   hand_breadth_mm: float) -> None:
+    """The wearer's fields of a CalibrationRecord message, in the firmware's formats."""
+    rec.placement[:] = np.frombuffer(placement_bytes(placement), "<i4").tolist()
+    rec.hand_shape[:] = np.frombuffer(shape_bytes(shape), "<i4").tolist()
+    rec.hand_length_q16 = int(quantize(hand_length_mm, POS_BITS))
+    rec.hand_breadth_q16 = int(quantize(hand_breadth_mm, POS_BITS))
+
+
+def parse_calibration_record(record: bytes) -> Any:
+    """The CalibrationRecord message of ``record``; ValueError when the bytes are not one."""
+    from google.protobuf.message import DecodeError
+
+    from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
+
+    try:
+        return pb.CalibrationRecord.FromString(record)
+    except DecodeError as exc:
+        raise ValueError(f"not a calibration record ({exc})") from None
 
 
 def with_user_part(record: bytes, shape: HandShape, placement: HubPlacement,
@@ -76,18 +95,8 @@ def with_user_part(record: bytes, shape: HandShape, placement: HubPlacement,
     """``record`` with a new wearer: hand shape, size and hub placement replaced, the
     factory part (glove id, tables, handedness, provenance) kept byte for byte, so the
     device takes it without an unlock. Raises ValueError on bytes that are not a record."""
-    from google.protobuf.message import DecodeError
-
-    from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
-
-    try:
-        rec = pb.CalibrationRecord.FromString(record)
-    except DecodeError as exc:
-        raise ValueError(f"not a calibration record ({exc})") from None
+    rec = parse_calibration_record(record)
     if rec.schema != SCHEMA:
         raise ValueError(f"calibration record schema {rec.schema}, expected {SCHEMA}")
-    rec.placement[:] = np.frombuffer(placement_bytes(placement), "<i4").tolist()
-    rec.hand_shape[:] = np.frombuffer(shape_bytes(shape), "<i4").tolist()
-    rec.hand_length_q16 = int(quantize(hand_length_mm, POS_BITS))
-    rec.hand_breadth_q16 = int(quantize(hand_breadth_mm, POS_BITS))
+    _set_user_part(rec, shape, placement, hand_length_mm, hand_breadth_mm)
     return bytes(rec.SerializeToString())

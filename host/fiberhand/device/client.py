@@ -113,10 +113,6 @@ class DeviceClient:
         if data:
             yield from self._reader.feed(data)
 
-    def _damage(self) -> int:
-        c = self._reader.counters
-        return c.oversized + c.cobs_errors + c.length_errors + c.crc_errors
-
     def _call(self, **kind: Any) -> Any:
         pb = _pb()
         self._id = (self._id + 1) & 0xFFFFFFFF or 1
@@ -140,7 +136,7 @@ class DeviceClient:
     def _await(self, command_id: int, until: float) -> Any:
         """The Reply to ``command_id``, or None when it is time to send again."""
         pb = _pb()
-        damage = self._damage()
+        damage = self._reader.counters.damaged
         while time.monotonic() < until:
             for frame in self._frames():
                 if frame.type == TYPE_POSE:
@@ -153,7 +149,7 @@ class DeviceClient:
                     if reply.id == command_id:
                         return reply
                     self.counters_seen.stale_replies += 1
-            if self._damage() != damage:
+            if self._reader.counters.damaged != damage:
                 return None  # our reply may have been the damaged frame
         return None
 

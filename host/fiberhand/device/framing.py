@@ -45,6 +45,11 @@ class LinkCounters:
     lost: int = 0
     sequence_resets: int = 0
 
+    @property
+    def damaged(self) -> int:
+        """Frames dropped because their bytes were damaged."""
+        return self.oversized + self.cobs_errors + self.length_errors + self.crc_errors
+
 
 def encode_frame(sequence: int, type_: int, payload: bytes) -> bytes:
     """The bytes to send for one frame, delimiter included.

@@ -26,7 +26,7 @@ import usb1
 
 from fiberhand.device import calibration_record
 from fiberhand.device import usb as usb_link
-from fiberhand.device.unlock import device_secret
+from fiberhand.device.simdevice import SimDevice
 from fiberhand.device.usb import UsbError, UsbLink, UsbSelector
 from fiberhand.firmware.replay import firmware_binary
 from fiberhand.glove import load_glove
@@ -55,27 +55,13 @@ def _require_umockdev() -> None:
                     f"them): {probe.stderr.strip()[-300:]}")
 
 
-class Sim:
-    """fiberhand-fw-sim on a loopback port with its own flash file, provisioned
-    with the unlock secret of STATION_KEY."""
+class Sim(SimDevice):
+    """The x86 device for GLOVE_ID provisioned with STATION_KEY, whose key file is ``key``."""
 
     def __init__(self, flash: Path) -> None:
-        secret = flash.with_suffix(".secret")
-        secret.write_text(device_secret(STATION_KEY, GLOVE_ID.encode()).hex() + "\n")
+        super().__init__(flash, GLOVE_ID, STATION_KEY)
         self.key = flash.with_suffix(".key")
         self.key.write_text(STATION_KEY.hex())
-        self.proc = subprocess.Popen(
-            [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash",
-             str(flash), "--glove-id", GLOVE_ID, "--secret-file", str(secret)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        assert line.startswith("listening on "), line
-        self.address = line.split()[-1]
-
-    def stop(self) -> None:
-        self.proc.kill()
-        self.proc.wait(timeout=10)
 
 
 class Emulator:

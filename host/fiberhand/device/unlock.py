@@ -13,8 +13,9 @@ import hashlib
 import hmac
 from pathlib import Path
 
+from fiberhand.device.calibration import GLOVE_ID_BYTES
+
 SECRET_BYTES = 32
-GLOVE_ID_BYTES = 16
 _SECRET_LABEL = b"fiberhand-device-secret-v1"
 _UNLOCK_LABEL = b"fiberhand-unlock-v1"
 

@@ -139,14 +139,21 @@ def encode_frames(session: Session) -> bytes:
     return out.tobytes()
 
 
-def encode_stream(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
+def stream_header(tables: Mapping[str, TunnelTable], shape: HandShape,
                   placement: HubPlacement) -> bytes:
+    """The FHRP header: layout version, hand, hub placement and the five tunnel tables."""
     head = b"FHRP" + struct.pack("<H", LAYOUT_VERSION) + shape_bytes(shape)
     head += placement_bytes(placement)
     for digit in DIGITS:
         blob = tables[digit].to_bytes()
         head += struct.pack("<I", len(blob)) + blob
-    return head + encode_frames(session)
+    return head
+
+
+def encode_stream(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
+                  placement: HubPlacement) -> bytes:
+    """fh_replay's whole input: the header, then every wavelength frame of ``session``."""
+    return stream_header(tables, shape, placement) + encode_frames(session)
 
 
 def decode_poses(data: bytes) -> NDArray[np.void]:
@@ -169,18 +176,21 @@ def replay_raw_theta(session: Session, tables: Mapping[str, TunnelTable], shape:
     """fh_replay's raw theta (the device's ints) for the session's frames, or for the
     subsequence ``frames`` (what a device that lost some on its link received): the
     bit-for-bit oracle of a device's poses."""
-    body = encode_frames(session)
-    stream = encode_stream(session, tables, shape, placement)
-    head = stream[: len(stream) - len(body)]
-    records = np.frombuffer(body, dtype=FRAME_DTYPE)
+    records = np.frombuffer(encode_frames(session), dtype=FRAME_DTYPE)
     if frames is not None:
         records = records[frames]
-    proc = subprocess.run([str(replay_binary())], input=head + records.tobytes(),
-                          capture_output=True, check=False)
+    out, _ = _run_fh_replay([str(replay_binary())],
+                            stream_header(tables, shape, placement) + records.tobytes())
+    return decode_poses(out)["theta"].astype(np.int64)
+
+
+def _run_fh_replay(args: list[str], stream: bytes) -> tuple[bytes, str]:
+    """fh_replay's stdout and stderr for ``stream``; ReplayError when it exits non-zero."""
+    proc = subprocess.run(args, input=stream, capture_output=True, check=False)
+    log = proc.stderr.decode("utf-8", "replace").strip()
     if proc.returncode != 0:
-        raise ReplayError(f"fh_replay exited with {proc.returncode}: "
-                          f"{proc.stderr.decode('utf-8', 'replace').strip()}")
-    return decode_poses(proc.stdout)["theta"].astype(np.int64)
+        raise ReplayError(f"fh_replay exited with {proc.returncode}: {log}")
+    return proc.stdout, log
 
 
 def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: HandShape,
@@ -198,12 +208,9 @@ def replay_session(session: Session, tables: Mapping[str, TunnelTable], shape: H
     n_frames = int(np.count_nonzero(session.has_wavelengths))
     started = time.perf_counter()
     args = [str(exe), "--fibers"] if fibers else [str(exe)]
-    proc = subprocess.run(args, input=stream, capture_output=True, check=False)
+    out, log = _run_fh_replay(args, stream)
     seconds = time.perf_counter() - started
-    log = proc.stderr.decode("utf-8", "replace").strip()
-    if proc.returncode != 0:
-        raise ReplayError(f"fh_replay exited with {proc.returncode}: {log}")
-    rec = decode_poses(proc.stdout)
+    rec = decode_poses(out)
     if rec.size != n_frames:
         raise ReplayError(f"fh_replay returned {rec.size} poses for {n_frames} frames")
     scale = 2.0**-POS_BITS

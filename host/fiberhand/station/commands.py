@@ -101,7 +101,8 @@ def _check_inputs(args: argparse.Namespace) -> None:
         raise UserError(f"--marker-set {args.marker_set} does not exist")
 
 
-def _print_inputs(s: dict[str, Any]) -> None:
+def _print_result(s: dict[str, Any], tables: str) -> None:
+    """What the station found (inputs, clock, phase, alignment), then Tables I and II."""
     i = s["inputs"]
     ts = i["time_sync"]
     rom = i["range_of_motion"]
@@ -118,6 +119,9 @@ def _print_inputs(s: dict[str, Any]) -> None:
     for d, v in a["per_digit"].items():
         verdict = "applied" if v["applied"] else "NOT applied (beyond the tunnel limits)"
         print(f"  {d:<6} {v['rotation_deg']:6.2f} deg {v['displacement_mm']:6.2f} mm: {verdict}")
+    print()
+    print(tables)
+    print()
 
 
 def _write_report(path: Path | None, summary: dict[str, Any]) -> None:
@@ -141,10 +145,7 @@ def cmd_factory(args: argparse.Namespace) -> int:
         _write_report(args.report, result.summary)
     except OSError as exc:
         raise UserError(f"cannot write the calibration: {exc.strerror or exc}") from exc
-    _print_inputs(result.summary)
-    print()
-    print(result.tables)
-    print()
+    _print_result(result.summary, result.tables)
     if not result.passed:
         print("FAIL: " + "; ".join(result.failures), file=sys.stderr)
         print(f"no calibration written; logged to {log}")
@@ -172,10 +173,7 @@ def cmd_transfer(args: argparse.Namespace) -> int:
         _write_report(args.report, result.summary)
     except OSError as exc:
         raise UserError(f"cannot write the log: {exc.strerror or exc}") from exc
-    _print_inputs(result.summary)
-    print()
-    print(result.tables)
-    print()
+    _print_result(result.summary, result.tables)
     s = result.summary
     print(f"transfer: {args.calibration.name} (from {s['calibration']['source']}) on "
           f"{args.glove.name}: F.MKPE {result.difference_fmkpe_mm:+.2f} mm against its own "

@@ -147,6 +147,9 @@ class StationInput:
     reference: SessionReference
     rom_mask: NDArray[np.bool_]  # (T,) on the session's time axis: RoM glove frames
     marker_set: str
+    nominal_tables: dict[str, TunnelTable] = field(repr=False, default_factory=dict)
+    #: every glove frame registered on ``nominal_tables`` (the clock's input)
+    nominal: RegisteredSession | None = field(repr=False, default=None)
 
     def describe(self) -> dict[str, Any]:
         return {"glove": str(self.glove_path), "mocap": str(self.capture.path),
@@ -250,22 +253,44 @@ def prepare_session(glove_path: str | os.PathLike[str], capture_path: str | os.P
         raise StationError(f"{capture.path.name}: no range-of-motion frame has markers on the "
                            "glove's clock")
     return StationInput(gpath, capture, station_session, glove, shape, ts, rom, axes, ref,
-                        rom_mask, mset.path.name)
+                        rom_mask, mset.path.name, tables, full)
+
+
+def condition_run(session: Session, glove: Glove, shape: HandShape,
+                  tables: Mapping[str, TunnelTable], reference: SessionReference, *,
+                  registered: RegisteredSession | None = None,
+                  register_progress: Callable[[int], None] | None = None,
+                  ik_progress: Callable[[int], None] | None = None) -> ConditionRun:
+    """Register ``session``'s glove frames on ``tables`` (unless ``registered`` already holds
+    them), self-calibrate the hub seat, solve, score against ``reference``."""
+    reg = registered or register_session(session, glove.fiber, tables,
+                                         progress=register_progress)
+    placement = calibrate_placement(reg, shape, glove.hub.placement)
+    posed = solve_session(reg, shape, placement, progress=ik_progress)
+    scores = score_session(reference, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
+    return ConditionRun(reg, placement, scores)
 
 
 def run_condition(inp: StationInput, tables: Mapping[str, TunnelTable], label: str,
-                  progress: Progress | None = None) -> ConditionRun:
-    """Register the RoM frames on ``tables``, self-calibrate the hub seat, solve, score."""
+                  progress: Progress | None = None,
+                  registered: RegisteredSession | None = None) -> ConditionRun:
+    """`condition_run` over the RoM frames."""
     rom_only = dataclasses.replace(inp.session, has_wavelengths=inp.session.has_wavelengths
                                    & inp.rom_mask)
     n = int(rom_only.has_wavelengths.sum())
-    reg = register_session(rom_only, inp.glove.fiber, tables,
-                           progress=_ticker(progress, f"register ({label})", n))
-    placement = calibrate_placement(reg, inp.shape, inp.glove.hub.placement)
-    posed = solve_session(reg, inp.shape, placement,
-                          progress=_ticker(progress, f"IK ({label})", n))
-    scores = score_session(inp.reference, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
-    return ConditionRun(reg, placement, scores)
+    return condition_run(rom_only, inp.glove, inp.shape, tables, inp.reference,
+                         registered=registered,
+                         register_progress=_ticker(progress, f"register ({label})", n),
+                         ik_progress=_ticker(progress, f"IK ({label})", n))
+
+
+def base_condition(inp: StationInput, progress: Progress | None = None) -> ConditionRun:
+    """The nominal tables over the RoM frames. When the RoM is every glove frame the ingest
+    already registered exactly these frames on these tables, and that is reused."""
+    whole = np.array_equal(inp.session.has_wavelengths & inp.rom_mask,
+                           inp.session.has_wavelengths)
+    return run_condition(inp, inp.nominal_tables, "base", progress,
+                         registered=inp.nominal if whole else None)
 
 
 def alignment_frames(registered: RegisteredSession, ref: SessionReference
@@ -283,11 +308,20 @@ def alignment_frames(registered: RegisteredSession, ref: SessionReference
     return frames
 
 
+Transform = tuple[FloatArray, FloatArray]
+IDENTITY: Transform = (np.eye(3), np.zeros(3))
+
+
+def tunnel_move_mm(glove: Glove, digit: str, a: Transform, b: Transform = IDENTITY) -> float:
+    """Largest distance between the digit's tunnel points moved by ``a`` and by ``b``."""
+    pts = glove.tunnel(digit).points_mm
+    return float(np.linalg.norm(pts @ (a[0] - b[0]).T + (a[1] - b[1]), axis=1).max())
+
+
 def _at_tunnel(glove: Glove, digit: str, r: FloatArray, t: FloatArray) -> tuple[float, float]:
     """(rotation deg, largest move mm of the tunnel's points) of a correction."""
-    pts = glove.tunnel(digit).points_mm
-    moved = np.linalg.norm(pts @ (r - np.eye(3)).T + t, axis=1)
-    return float(np.degrees(Rotation.from_matrix(r).magnitude())), float(moved.max())
+    return (float(np.degrees(Rotation.from_matrix(r).magnitude())),
+            tunnel_move_mm(glove, digit, (r, t)))
 
 
 def judge_alignment(glove: Glove, alignment: TunnelAlignment, limits: StationLimits
@@ -387,8 +421,7 @@ def factory_calibration(glove_path: str | os.PathLike[str],
     started = time.perf_counter()
     inp = prepare_session(glove_path, capture_path, marker_set=marker_set, up=up, sync=sync,
                           multiplier=multiplier, progress=progress)
-    base = run_condition(inp, as_stored(build_tunnel_tables(inp.glove, multiplier)), "base",
-                         progress)
+    base = base_condition(inp, progress)
     alignment, align_summary = estimate_alignment(inp, base, lim, scope)
     tables = aligned_tables(inp.glove, alignment, align_summary["per_digit"], multiplier)
     aligned = run_condition(inp, tables, "aligned", progress)
@@ -396,7 +429,6 @@ def factory_calibration(glove_path: str | os.PathLike[str],
     before, after = _figures(base), _figures(aligned)
 
     rejected = [d for d, v in align_summary["per_digit"].items() if not v["applied"]]
-    failures = []
     checks = [
         (after["scored_frames"] >= lim.min_scored_frames,
          f"{after['scored_frames']} scored frames < min_scored_frames {lim.min_scored_frames}"),
@@ -506,14 +538,13 @@ def write_factory_outputs(result: FactoryResult, out: str | os.PathLike[str],
 def read_calibration_tables(record: bytes, source: str = "the calibration"
                             ) -> tuple[dict[str, TunnelTable], dict[str, Any]]:
     """The five tunnel tables of a CalibrationRecord and its identity fields."""
-    from google.protobuf.message import DecodeError
-
+    from fiberhand.device.calibration import parse_calibration_record
     from fiberhand.recording._pb.fiberhand.v1 import device_pb2 as pb
 
     try:
-        rec = pb.CalibrationRecord.FromString(record)
-    except DecodeError as exc:
-        raise StationError(f"{source}: not a calibration record ({exc})") from None
+        rec = parse_calibration_record(record)
+    except ValueError as exc:
+        raise StationError(f"{source}: {exc}") from None
     tables: dict[str, TunnelTable] = {}
     for t in rec.tables:
         if not 0 <= t.digit < len(DIGITS):
@@ -529,6 +560,28 @@ def read_calibration_tables(record: bytes, source: str = "the calibration"
             "source": rec.alignment.source, "station_id": rec.alignment.station_id,
             "calibration_id": hashlib.sha256(record).hexdigest()}
     return tables, info
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """``a - b`` per frame over the frames where both are finite (the same frames scored
+    under two alignments); NaN means when there is none."""
+
+    frames: int
+    mean_mm: float
+    mean_abs_mm: float
+    a_mean_mm: float
+    b_mean_mm: float
+
+    @classmethod
+    def of(cls, a: FloatArray, b: FloatArray) -> PairedDifference:
+        both = np.isfinite(a) & np.isfinite(b)
+        if not both.any():
+            nan = float("nan")
+            return cls(0, nan, nan, nan, nan)
+        d = a[both] - b[both]
+        return cls(int(both.sum()), float(d.mean()), float(np.abs(d).mean()),
+                   float(a[both].mean()), float(b[both].mean()))
 
 
 @dataclass(frozen=True)
@@ -557,28 +610,24 @@ def transfer_calibration(calibration: bytes, glove_path: str | os.PathLike[str],
     if info["handedness"] != inp.glove.handedness:
         raise StationError(f"{calibration_source} is for a {info['handedness']} glove; "
                            f"{inp.glove_path.name} is a {inp.glove.handedness} glove")
-    base = run_condition(inp, as_stored(build_tunnel_tables(inp.glove, multiplier)), "base",
-                         progress)
+    base = base_condition(inp, progress)
     alignment, align_summary = estimate_alignment(inp, base, lim, scope)
     own_tables = aligned_tables(inp.glove, alignment, align_summary["per_digit"], multiplier)
     own = run_condition(inp, own_tables, "own alignment", progress)
     moved = run_condition(inp, transferred_tables, "transferred", progress)
     runs = {"base": base, "aligned": own, "transferred": moved}
-    # Paired per frame: the same frames scored under both alignments.
-    both = np.isfinite(own.scores.fmkpe_mm) & np.isfinite(moved.scores.fmkpe_mm)
-    if not both.any():
+    paired = PairedDifference.of(moved.scores.fmkpe_mm, own.scores.fmkpe_mm)
+    if paired.frames == 0:
         raise StationError(f"{inp.glove_path.name}: no frame scored under both alignments")
-    diff = float(np.mean(moved.scores.fmkpe_mm[both] - own.scores.fmkpe_mm[both]))
     table = _table(runs)
     summary = {
         "kind": "transfer", "calibration_source": calibration_source, "calibration": info,
         "glove_id": info["glove_id"], "calibration_id": info["calibration_id"],
         "inputs": inp.describe(), "alignment": align_summary,
         "before": _figures(base), "after": _figures(own), "transferred": _figures(moved),
-        "difference_fmkpe_mm": diff,
-        "abs_difference_fmkpe_mm": float(np.mean(np.abs(moved.scores.fmkpe_mm[both]
-                                                        - own.scores.fmkpe_mm[both]))),
-        "paired_frames": int(both.sum()),
+        "difference_fmkpe_mm": paired.mean_mm,
+        "abs_difference_fmkpe_mm": paired.mean_abs_mm,
+        "paired_frames": paired.frames,
         "table": table.to_dict(), "seconds": time.perf_counter() - started,
     }
-    return TransferResult(diff, summary, table.render(), runs)
+    return TransferResult(paired.mean_mm, summary, table.render(), runs)
