@@ -44,6 +44,51 @@ bool read_shape(Read& read, HandShapeQ* s) {
   return ok;
 }
 
+// What read_header found wrong: null `what` when the header is whole and valid;
+// for a refused table, `digit` and its `table` status.
+struct HeaderError {
+  const char* what = nullptr;
+  int digit = -1;
+  TableStatus table = TableStatus::kOk;
+};
+
+// The whole header: magic, version, hand shape, hub placement and the five
+// tunnel tables, each parsed in place in `storage[d]` into `tables[d]`.
+template <class Read>
+HeaderError read_header(Read& read, HandShapeQ* shape, HubPlacementQ* placement,
+                        uint8_t (*storage)[kMaxTableBytes], TunnelTableView* tables) {
+  char magic[4];
+  uint16_t version = 0;
+  if (!read(magic, 4) || std::memcmp(magic, "FHRP", 4) != 0) {
+    return {"input is not an FHRP stream"};
+  }
+  if (!read_value(read, &version) || version != kVersion) return {"unsupported FHRP version"};
+  bool ok = read_shape(read, shape);
+  for (auto& row : placement->r) {
+    for (Unit& e : row) ok = ok && read_value(read, &e.raw);
+  }
+  for (Pos& e : placement->t) ok = ok && read_value(read, &e.raw);
+  if (!ok) return {"truncated header (shape or placement)"};
+  for (int d = 0; d < kDigits; ++d) {
+    uint32_t n = 0;
+    if (!read_value(read, &n) || n > kMaxTableBytes || !read(storage[d], n)) {
+      return {"truncated or oversized tunnel table", d};
+    }
+    const TableStatus st = parse_tunnel_table(storage[d], n, &tables[d]);
+    if (st != TableStatus::kOk) return {to_string(st), d, st};
+    if (tables[d].digit != d) return {"tunnel tables out of digit order", d};
+  }
+  return {};
+}
+
+// The FHPO header: magic, version, flags (bit 0: each pose is followed by its fibers).
+template <class Put>
+void write_pose_header(Put& put, bool with_fibers) {
+  const uint8_t head[7] = {'F', 'H', 'P', 'O', kVersion & 0xFF, kVersion >> 8,
+                           static_cast<uint8_t>(with_fibers ? 1 : 0)};
+  put(head, sizeof head);
+}
+
 // One frame record: i64 t_ns, u8 present, i32 wavelengths (5, 3, 26), u8 valid (5, 3, 26).
 constexpr size_t kFrameBytes = 8 + 1 + (sizeof(int32_t) + 1) * kDigits * gen::kCores * gen::kGratings;
 

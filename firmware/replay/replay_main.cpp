@@ -30,16 +30,10 @@
 namespace {
 
 using fh::fhrp::kMaxTableBytes;
-using fh::fhrp::kVersion;
 
 uint8_t g_tables[fh::kDigits][kMaxTableBytes];
 
 bool read_exact(void* dst, size_t n) { return std::fread(dst, 1, n, stdin) == n; }
-
-template <typename T>
-bool read_value(T* v) {
-  return read_exact(v, sizeof *v);
-}
 
 template <typename T>
 void write_value(const T& v) {
@@ -83,37 +77,21 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  char magic[4];
-  uint16_t version = 0;
-  if (!read_exact(magic, 4) || std::memcmp(magic, "FHRP", 4) != 0) return fail("input is not an FHRP stream");
-  if (!read_value(&version) || version != kVersion) return fail("unsupported FHRP version");
   fh::HandShapeQ shape{};
   fh::HubPlacementQ placement{};
-  auto read = [](void* p, size_t n) { return read_exact(p, n); };
-  bool ok = fh::fhrp::read_shape(read, &shape);
-  for (auto& row : placement.r) {
-    for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
-  }
-  for (fh::Pos& e : placement.t) ok = ok && read_value(&e.raw);
-  if (!ok) return fail("truncated header (shape or placement)");
   fh::TunnelTableView tables[fh::kDigits];
-  for (int d = 0; d < fh::kDigits; ++d) {
-    uint32_t n = 0;
-    if (!read_value(&n) || n > kMaxTableBytes || !read_exact(g_tables[d], n)) {
-      return fail("truncated or oversized tunnel table");
-    }
-    const fh::TableStatus st = fh::parse_tunnel_table(g_tables[d], n, &tables[d]);
-    if (st != fh::TableStatus::kOk) {
-      std::fprintf(stderr, "fh_replay: tunnel table %d: %s\n", d, fh::to_string(st));
-      return 2;
-    }
-    if (tables[d].digit != d) return fail("tunnel tables out of digit order");
+  auto read = [](void* p, size_t n) { return read_exact(p, n); };
+  const fh::fhrp::HeaderError bad =
+      fh::fhrp::read_header(read, &shape, &placement, g_tables, tables);
+  if (bad.table != fh::TableStatus::kOk) {
+    std::fprintf(stderr, "fh_replay: tunnel table %d: %s\n", bad.digit, bad.what);
+    return 2;
   }
+  if (bad.what != nullptr) return fail(bad.what);
   fh::make_ik_model(shape, placement, &g_model);
   static fh::Pipeline pipeline(tables, g_model);
-  std::fwrite("FHPO", 1, 4, stdout);
-  write_value(kVersion);
-  write_value(static_cast<uint8_t>(with_fibers ? 1 : 0));
+  auto put = [](const void* v, size_t n) { std::fwrite(v, n, 1, stdout); };
+  fh::fhrp::write_pose_header(put, with_fibers);
   int64_t pipeline_ns = 0;  // time inside Pipeline::process only (no I/O)
   for (;;) {
     const int r = read_frame(&g_frame);

@@ -35,16 +35,10 @@ using fh::mps2::print;
 using fh::mps2::print_uint;
 
 using fh::fhrp::kMaxTableBytes;
-using fh::fhrp::kVersion;
 
 int g_in = -1;
 int g_poses = -1;
 uint8_t g_tables[fh::kDigits][kMaxTableBytes];
-
-template <typename T>
-bool read_value(T* v) {
-  return fh::mps2::sh_read(g_in, v, sizeof *v);
-}
 
 constexpr size_t kMaxFrames = 4096;
 using fh::fhrp::kFrameBytes;
@@ -166,7 +160,6 @@ bool run_frame(fh::Pipeline* pipeline, Previous* prev, uint32_t pass) {
 }
 
 char g_args[1024];
-uint8_t g_header_magic[6];
 
 int fail(const char* what) {
   print("fh_mps2_bench: ");
@@ -205,32 +198,18 @@ int fh::mps2::app_main() {
   g_poses = sh_open(poses, kWriteBinary);
   g_stats = sh_open(stats, kWriteBinary);
   if (g_in < 0 || g_poses < 0 || g_stats < 0) return fail("cannot open the files");
-  uint16_t version = 0;
-  if (!sh_read(g_in, g_header_magic, 4) || std::memcmp(g_header_magic, "FHRP", 4) != 0 ||
-      !read_value(&version) || version != kVersion) {
-    return fail("input is not an FHRP stream of version 1");
-  }
   fh::HandShapeQ shape{};
   fh::HubPlacementQ placement{};
   auto read = [](void* p, size_t n) { return fh::mps2::sh_read(g_in, p, n); };
-  bool ok = fh::fhrp::read_shape(read, &shape);
-  for (auto& row : placement.r) {
-    for (fh::Unit& e : row) ok = ok && read_value(&e.raw);
-  }
-  for (fh::Pos& e : placement.t) ok = ok && read_value(&e.raw);
-  if (!ok) return fail("truncated header (shape or placement)");
-  for (int d = 0; d < fh::kDigits; ++d) {
-    uint32_t n = 0;
-    if (!read_value(&n) || n > kMaxTableBytes || !sh_read(g_in, g_tables[d], n) ||
-        fh::parse_tunnel_table(g_tables[d], n, &g_views[d]) != fh::TableStatus::kOk ||
-        g_views[d].digit != d) {
-      return fail("a tunnel table is truncated, refused or out of digit order");
-    }
-  }
+  const fh::fhrp::HeaderError bad =
+      fh::fhrp::read_header(read, &shape, &placement, g_tables, g_views);
+  if (bad.what != nullptr) return fail(bad.what);
   fh::make_ik_model(shape, placement, &g_model);
   fh::Pipeline* pipeline = new (g_pipeline_storage) fh::Pipeline(g_views, g_model);
-  const uint8_t head[7] = {'F', 'H', 'P', 'O', kVersion & 0xFF, kVersion >> 8, 0};
-  if (!sh_write(g_poses, head, sizeof head)) return fail("writing the poses failed");
+  bool written = true;
+  auto put = [&written](const void* v, size_t n) { written = written && sh_write(g_poses, v, n); };
+  fh::fhrp::write_pose_header(put, false);
+  if (!written) return fail("writing the poses failed");
 
   counter_start();
   calibrate();
