@@ -98,12 +98,24 @@ TEST(IkGolden, GradientIsTheDerivativeOfTheObjective) {
                                             fh::ik_objective(g.model, rec.fibers, minus, prev, &ws));
       const double fd = dc / (2.0 * theta_value(q, h));  // d cost / d theta, raw cost units
       const double analytic = 2.0 * static_cast<double>(grad[i]);
-      // Truncation (h^2 f''' / 6) and rounding of the objective: about 1e-3.
+      // The objective's own rounding, measured: the spread about the finite
+      // difference's line of the objective over +-1024 LSB of theta[q] (4e-6 rad,
+      // 2e-5 mm), where the positions' Q15.16 steps show. Each end of the central
+      // difference carries up to that spread, so the difference up to spread / h.
+      double spread = 0.0;
+      const double c0 = static_cast<double>(fh::ik_objective(g.model, rec.fibers, theta, prev, &ws));
+      for (int k = -1024; k <= 1024; k += 128) {
+        plus[q] = theta[q] + k;
+        const double c = static_cast<double>(fh::ik_objective(g.model, rec.fibers, plus, prev, &ws));
+        spread = std::fmax(spread, std::fabs(c - c0 - fd * theta_value(q, k)));
+      }
+      const double rounding = 2.0 * spread / (2.0 * theta_value(q, h));
+      // Truncation (h^2 f''' / 6): within 5 % of the larger of the gradient and 1e-2.
       const double scale = std::fmax(std::fabs(fd), 1e-2 * std::pow(2.0, 44));
-      const double rel = std::fabs(fd - analytic) / scale;
+      const double rel = std::fmax(std::fabs(fd - analytic) - rounding, 0.0) / scale;
       worst = std::fmax(worst, rel);
       EXPECT_LE(rel, 5e-2) << "record " << r << " parameter " << q << ": analytic " << analytic
-                           << " finite difference " << fd;
+                           << " finite difference " << fd << " rounding " << rounding;
     }
   }
   RecordProperty("gradient_worst_relative_error", std::to_string(worst));

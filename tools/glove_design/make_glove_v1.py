@@ -101,11 +101,13 @@ TUNNEL_DESIGN: dict[str, dict[str, Any]] = {
 MAX_TUNNEL_CURVATURE_PER_MM = 1.0 / 32.0
 
 GLOVE_HAND_LENGTHS_MM = (195.0, 220.0)  # large / XL
-# Registration search ranges come from routing the fiber (fiberhand.fiberpath)
-# through each tunnel for hands at both ends of the size range and the
-# reference, over the joint limits' corners and a seeded sample inside them:
-# the fiber slides through the hub as the digit flexes. A margin covers
-# between-person bone spread (about 7 % of each bone) and loop slack.
+# Registration search ranges come from routing the fiber (fiberhand.fiberpath's
+# route_fiber: the elastic rod, solved cold for each pose) through each tunnel
+# for hands at both ends of the size range and the reference, over the joint
+# limits' corners and a seeded sample inside them: the fiber slides through
+# the hub as the digit flexes. A margin covers between-person bone spread
+# (about 7 % of each bone) and the tube off-centre in the fabric loops (the
+# simulator's loop shift); the loops' play and give are in the rod's route.
 SEARCH_POSES_SEED = 20261213
 SEARCH_POSES_RANDOM = 40
 SEARCH_MARGIN_MM = 8.0
@@ -278,7 +280,8 @@ def build_document() -> dict:
     half = np.radians(HUB_PITCH_DEG) / 2.0
     document = {
         "schema": "fiberhand.glove",
-        "version": "1.1.1",  # 1.1.1: search ranges from the knuckle-lifting fiber route
+        "version": "1.1.2",  # 1.1.1: search ranges from the knuckle-lifting fiber route;
+        # 1.1.2: search ranges from the elastic-rod fiber route
         "glove_model": "FH-L1",
         "handedness": "right",
         "generated_by": "tools/glove_design/make_glove_v1.py -- do not edit; regenerate",

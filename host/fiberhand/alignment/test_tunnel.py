@@ -9,7 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from fiberhand.alignment import AlignmentFrame, estimate_tunnel_alignment
-from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.fiberpath import RouteModel, root_for_placement, route_fiber
+from fiberhand.fiberpath.rod import LOOP_PLAY_MM
 from fiberhand.glove import TunnelSpec, load_glove
 from fiberhand.handmodel import (
     DIGITS,
@@ -61,8 +62,13 @@ def transform_error(digit: str, estimate: tuple[np.ndarray, np.ndarray],
 
 
 def session(bias: dict[str, tuple[np.ndarray, np.ndarray]], n_frames: int, seed: int,
-            registered: bool = False) -> list[AlignmentFrame]:
+            registered: bool = False, route_model: RouteModel = "spline") -> list[AlignmentFrame]:
     """Frames of fibers in biased tunnels, as the nominal tables see them.
+
+    ``route_model="spline"`` (default): the fiber passes through the loops,
+    where the markers sit, the estimator's own model, so its error is the
+    estimator's alone; ``"rod"``: the simulated world, whose tube lifts off
+    its loops by their play (the markers on the pushed loops' centres).
 
     ``registered=False``: each fiber as an exact registration against the CAD
     tunnel would place it (the true fiber moved by the inverse bias), which
@@ -80,7 +86,7 @@ def session(bias: dict[str, tuple[np.ndarray, np.ndarray]], n_frames: int, seed:
         pose = forward(SHAPE, root_for_placement(GLOVE.hub.placement, theta))
         fibers, markers = {}, {}
         for d in DIGITS:
-            route = route_fiber(pose, d, true_tunnels[d], GLOVE.fiber)
+            route = route_fiber(pose, d, true_tunnels[d], GLOVE.fiber, model=route_model)
             truth = route.points_mm
             if not registered:
                 rb, tb = bias[d]
@@ -113,6 +119,25 @@ def test_injected_tunnel_bias_is_recovered(scope: str) -> None:
         angle, moved = transform_error(d, result.transforms[d], bias[d])
         assert angle < 0.1 and moved < 0.1, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
     assert result.rms_after_mm < 0.05 < result.rms_before_mm
+
+
+def test_the_loops_play_bounds_the_bias_left_in_the_rod_world() -> None:
+    """With the tube lifting off its loops by their play, the estimate keeps a bias.
+
+    A pushed loop rests with its wall on the tube, so its marker sits up to
+    the play off the fiber, on the side it was dragged from; the estimator
+    fits zero distance. Measured (seed 12, 8 frames): 0.16-0.32 deg and
+    0.56-0.77 mm over the tunnel's points (the offset times the tunnel's
+    lever), the markers' RMS after 0.11 mm. The bound: that RMS within the
+    play, and the tunnel moved by at most three plays. The loop-play-aware
+    estimator is the next issue's work.
+    """
+    bias = biases(np.random.default_rng(11), same=False)
+    result = estimate_tunnel_alignment(session(bias, 8, seed=12, route_model="rod"), DIGITS)
+    for d in DIGITS:
+        angle, moved = transform_error(d, result.transforms[d], bias[d])
+        assert angle < 0.5 and moved < 3.0 * LOOP_PLAY_MM, f"{d}: {angle:.3f} deg, {moved:.3f} mm"
+    assert result.rms_after_mm < LOOP_PLAY_MM < 0.5 < result.rms_before_mm
 
 
 def test_registration_outliers_do_not_pull_the_tunnels() -> None:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from fiberhand.simulator.sensor import DEFAULT_ERROR_SOURCES, ErrorModel
 
-MOCAP_SOURCES = frozenset({"marker_noise_mm", "marker_occlusion"})
+MOCAP_SOURCES = frozenset({"marker_noise_mm", "marker_occlusion", "loop_marker_motion"})
 GEOMETRY_SOURCES = frozenset({"bone_spread", "tunnel_bias_deg", "tunnel_bias_mm",
                               "hub_placement_deg", "hub_placement_mm", "loop_shift_mm"})
 

@@ -16,8 +16,10 @@ GLOVE = load_glove()
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory: pytest.TempPathFactory):
     path = tmp_path_factory.mktemp("eval") / "clean.mcap"
-    subject, s = short_session(path, ErrorModel.clean())
-    # The mocap fit with the subject's true bones, so the reference is the truth itself.
+    # The spline route leaves the loop markers on the model and the fiber through
+    # them, and the mocap fit has the subject's true bones: the reference is the
+    # truth itself.
+    subject, s = short_session(path, ErrorModel.clean(), route_model="spline")
     return subject, s, session_reference(s, GLOVE, subject.true_shape)
 
 

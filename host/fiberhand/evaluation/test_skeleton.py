@@ -170,7 +170,8 @@ def test_a_session_without_a_range_of_motion_is_refused(tmp_path) -> None:
     from fiberhand.simulator._synthetic import short_session
     from fiberhand.simulator.sensor import ErrorModel
 
-    _, s = short_session(tmp_path / "short.mcap", ErrorModel.clean())
+    # 0.1 s: 6 frames, fewer than the skeleton needs for any digit.
+    _, s = short_session(tmp_path / "short.mcap", ErrorModel.clean(), seconds=0.1)
     with pytest.raises(SkeletonError, match="range-of-motion frames"):
         session_skeleton(s, load_glove(), MODEL)
     none = dataclasses.replace(s, has_markers=np.zeros_like(s.has_markers))

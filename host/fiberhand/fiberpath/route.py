@@ -6,11 +6,12 @@ intermediate and, for fingers, proximal locators), enters the hub tunnel,
 follows the tunnel to the ulnar outlet and leaves along the outlet direction.
 It is free to slide, so its sampled index at the tunnel moves with flexion.
 
-`route_fiber` is still the clamped cubic spline through the loops, lifted
-over the knuckles (`spline_route.route_fiber_spline`; a straight run of
-:data:`DISTAL_RUN_MM` along the distal phalanx at the fixture, so the
-paper's distal direction d = (x_N - x_{N-5}) / |.| is exactly that axis).
-`route_fiber_rod` models the fiber's nitinol tube as an elastic rod
+`route_fiber` is the elastic rod (`route_fiber_rod`), or with
+``model="spline"`` the clamped cubic spline through the loops, lifted over
+the knuckles (`spline_route.route_fiber_spline`). Both start with a
+straight run of :data:`DISTAL_RUN_MM` along the distal phalanx at the
+fixture, so the paper's distal direction d = (x_N - x_{N-5}) / |.| is
+exactly that axis. `route_fiber_rod` models the fiber's nitinol tube as an elastic rod
 (`rod.py`): clamped along that run and along the tunnel at its entrance,
 sliding freely through the fabric loops (each a spring beyond its play) and
 into the tunnel (its free length is part of the solve), lying over the
@@ -30,6 +31,7 @@ and mechanics only; sensor error sources belong to the simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -60,6 +62,9 @@ from fiberhand.fiberpath.spline_route import (
 from fiberhand.glove import FiberSpec, HubPlacement, TunnelSpec
 from fiberhand.handmodel import DIGITS, LOCATOR_INDEX, N_PARAMETERS, HandPose
 
+#: How the simulated fiber lies: the elastic rod (the world) or the spline through
+#: the rest loops (the estimators' own model; README.md).
+RouteModel = Literal["rod", "spline"]
 #: Target segment length of the rod solve (mm); README.md: its agreement
 #: with a fine solve.
 ROD_SEGMENT_MM = 2.5
@@ -99,17 +104,23 @@ def route_fiber(
     tunnel: TunnelSpec,
     fiber: FiberSpec,
     previous: FiberRoute | None = None,
+    *,
+    model: RouteModel = "rod",
 ) -> FiberRoute:
     """The fiber of ``digit`` for a posed hand (``pose`` computed in the hub frame).
 
-    Still the spline through the loops (`spline_route.route_fiber_spline`),
-    which ignores ``previous`` (this digit's route at the previous frame, the
-    rod's warm start): the rod (`route_fiber_rod`) lifts off the loops by
-    their play, and the loop-marker tunnel alignment does not yet allow for
-    that (README.md, "Status").
+    ``model="rod"`` (the simulated world): the elastic rod, `route_fiber_rod`;
+    ``previous`` is this digit's route at the previous frame, its warm start.
+    ``"spline"``: the spline through the rest loops (`route_fiber_spline`,
+    ``previous`` unused), the world in which the IK's and the loop-marker
+    estimators' model (the fiber passes through the loop locators) holds
+    exactly: what their tests use as an oracle.
     """
-    del previous  # the rod's warm start; the spline needs none
-    return route_fiber_spline(pose, digit, tunnel, fiber)
+    if model == "spline":
+        return route_fiber_spline(pose, digit, tunnel, fiber)
+    if model != "rod":
+        raise ValueError(f"route model {model!r}: expected 'rod' or 'spline'")
+    return route_fiber_rod(pose, digit, tunnel, fiber, previous)
 
 
 def route_fiber_rod(

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fiberhand.fiberpath import (
+    RouteModel,
     root_for_placement,
     route_fiber,
     route_fiber_rod,
@@ -43,10 +44,11 @@ def test_root_puts_the_palm_on_the_placement(posed) -> None:
     assert np.allclose(pose.palm_origin, -p.rotation.T @ p.translation_mm, atol=1e-9)
 
 
+@pytest.mark.parametrize("model", ["rod", "spline"])
 @pytest.mark.parametrize("digit", DIGITS)
-def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:
+def test_route_passes_the_loops_and_the_tunnel(posed, digit: str, model: RouteModel) -> None:
     glove, pose = posed
-    route = route_fiber(pose, digit, glove.tunnel(digit), glove.fiber)
+    route = route_fiber(pose, digit, glove.tunnel(digit), glove.fiber, model=model)
     x = route.points_mm
     assert x.shape == (glove.fiber.n_points, 3)
     assert np.allclose(np.linalg.norm(np.diff(x, axis=0), axis=1), 1.0, atol=2e-3)
@@ -55,11 +57,18 @@ def test_route_passes_the_loops_and_the_tunnel(posed, digit: str) -> None:
     assert np.allclose(x[-1], pose.locators[LOCATOR_INDEX[f"{digit}_distal"]], atol=1e-9)
     direction = (x[-1] - x[-6]) / np.linalg.norm(x[-1] - x[-6])
     assert np.allclose(direction, pose.distal_axis[d], atol=1e-9)
-    # Every loop lies on the fiber (within the chord of the 1 mm sampling).
-    names = [f"{digit}_intermediate"] + ([] if digit == "thumb" else [f"{digit}_proximal"])
-    for name in names:
-        gap = np.min(np.linalg.norm(x - pose.locators[LOCATOR_INDEX[name]], axis=1))
-        assert gap < 0.5 + 1e-6
+    # Every loop lies on the fiber (within the chord of the 1 mm sampling): the
+    # spline's on its rest locator; the rod's where the tube pushed it, whose
+    # centre is then within the loop's play of the tube's axis.
+    roles = ["intermediate"] + ([] if digit == "thumb" else ["proximal"])
+    for role in roles:
+        if model == "spline":
+            loop, allowed = pose.locators[LOCATOR_INDEX[f"{digit}_{role}"]], 0.0
+        else:
+            assert route.loops_mm is not None
+            loop, allowed = route.loops_mm[role], LOOP_PLAY_MM
+        gap = np.min(np.linalg.norm(x - loop, axis=1))
+        assert gap < allowed + 0.5 + 1e-6
     # The tunnel points lie on the fiber, and the reported start index is where it begins.
     tunnel = glove.tunnel(digit).points_mm
     j = route.tunnel_start_mm

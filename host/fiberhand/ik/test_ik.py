@@ -39,8 +39,10 @@ def random_pose(rng: np.random.Generator) -> np.ndarray:
 
 
 def fibers_for(theta: np.ndarray) -> dict[str, np.ndarray]:
+    """The fibers as the IK's model has them: through the loop locators (the spline route)."""
     pose = forward(SHAPE, theta)
-    return {d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber).points_mm for d in DIGITS}
+    return {d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber, model="spline").points_mm
+            for d in DIGITS}
 
 
 def test_random_poses_are_recovered() -> None:

@@ -33,9 +33,9 @@ def sequence(placement: HubPlacement, n_frames: int = 120) -> list[dict[str, np.
         theta[6:26] += amplitude * np.sin(2 * np.pi * 0.7 * f / 60 + phase)
         theta = root_for_placement(placement, np.clip(theta, LOWER_LIMITS, UPPER_LIMITS))
         pose = forward(SHAPE, theta)
-        frames.append(
-            {d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber).points_mm for d in DIGITS}
-        )
+        # Through the loop locators (the spline route): the IK's own model of the fiber.
+        frames.append({d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber, model="spline")
+                       .points_mm for d in DIGITS})
     return frames
 
 

@@ -45,7 +45,9 @@ def test_register_session_is_the_per_frame_algorithm(tmp_path: Path) -> None:
 
 
 def test_ik_on_the_true_fibers_finds_the_true_pose(tmp_path: Path) -> None:
-    subject, s = short_session(tmp_path / "clean.mcap", ErrorModel.clean(), seconds=0.2)
+    # The spline route: the fibers pass through the loop locators, the IK's own model.
+    subject, s = short_session(tmp_path / "clean.mcap", ErrorModel.clean(), seconds=0.2,
+                               route_model="spline")
     n = s.n_frames
     truth = RegisteredSession(s.t_ns, s.fibers_mm, np.ones((n, 5), dtype=bool),
                               s.tunnel_start_index, np.zeros((n, 5), dtype=bool), 0.0)

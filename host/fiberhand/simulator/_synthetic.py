@@ -81,10 +81,12 @@ def leap_arrays_from_theta(
     }
 
 
-def short_session(path: Any, model: Any, seconds: float = 0.25, seed: int = 4) -> tuple[Any, Any]:
+def short_session(path: Any, model: Any, seconds: float = 0.25, seed: int = 4,
+                  route_model: str = "rod") -> tuple[Any, Any]:
     """Simulate the first ``seconds`` of subject 0's range of motion to ``path``.
 
     Returns (subject, read_session(path)); glove seed 1, don seed 2.
+    ``route_model``: `simulate_session`'s.
     """
     from fiberhand.glove import load_glove
     from fiberhand.recording import read_session
@@ -98,5 +100,6 @@ def short_session(path: Any, model: Any, seconds: float = 0.25, seed: int = 4) -
     subject = sample_subjects(1, 0)[0]
     motion = truncate(rom_motion(subject.true_shape), seconds)
     simulate_session(path, glove, glove_instance(glove, 1, model), subject, 0,
-                     session_state(glove, 2, model), motion, model, seed)
+                     session_state(glove, 2, model), motion, model, seed,
+                     route_model=route_model)  # type: ignore[arg-type]
     return subject, read_session(path)

@@ -101,6 +101,12 @@ DEFAULT_ERROR_SOURCES: Mapping[str, ErrorSource] = {
         True, 0.15, "mm RMS per axis",
         "mocap marker jitter; OptiTrack Prime-class systems quote about 0.2 mm 3D accuracy "
         "in a calibrated volume"),
+    "loop_marker_motion": ErrorSource(
+        True, 1.0, "flag (1 = on)",
+        "a marker glued on top of a fabric loop (the paper's finger markers) moves with the "
+        "loop where the fiber's tube pushes it (`FiberRoute.loops_mm`: the loop's play plus "
+        "the fabric's stretch), so it is not rigid on its bone; off, the markers stay on the "
+        "hand model"),
     "marker_occlusion": ErrorSource(
         True, 1.0, "flag (1 = on)",
         "markers hidden from the cameras by the hand or a held object, or merged with a "

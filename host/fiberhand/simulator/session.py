@@ -11,7 +11,8 @@ Per frame at time t of a `Motion` (world frame, the subject's true bones):
    in a gap of the glove stream (error source ``frame_gaps``);
 4. the mocap lab captures the 26 markers (`MocapSystem.capture`), the loop
    markers where the fiber's tube pushed their loops (`loop_markers`: the
-   rod route's ``loops_mm``; the spline leaves them on the locators);
+   rod route's ``loops_mm``; the spline leaves them on the locators), unless
+   the error source ``loop_marker_motion`` is off;
 5. all of it, with the truth, goes to the recording (`SessionWriter`).
 
 `simulate_session` writes one MCAP file (and optionally the markers as C3D)
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fiberhand.fiberpath import FiberRoute, root_for_placement, route_fiber
+from fiberhand.fiberpath import FiberRoute, RouteModel, root_for_placement, route_fiber
 from fiberhand.glove import DIGITS, Glove
 from fiberhand.handmodel import LOCATOR_INDEX, HandPose, forward
 from fiberhand.parallel import report
@@ -170,6 +171,7 @@ def simulate_session(
     progress: ProgressFn | None = None,
     geometry: RecordedGeometry | None = None,
     keep_curvature: bool = False,
+    route_model: RouteModel = "rod",
 ) -> SessionStats:
     """Simulate ``motion`` worn by ``subject`` and write it to ``path`` (MCAP).
 
@@ -182,7 +184,9 @@ def simulate_session(
     loop markers from a world with the same geometry (`RecordedGeometry`), which
     skips the routes and the forward curvature; ``keep_curvature``: return the
     grating curvature and moved loop markers of every frame in the stats, for such
-    a world (with ``geometry`` there is nothing new to keep).
+    a world (with ``geometry`` there is nothing new to keep). ``route_model``:
+    the fiber route (`route_fiber`); "spline" only for tests that need the
+    estimators' own model of the world.
     """
     out = Path(path)
     shape = subject.true_shape
@@ -190,6 +194,7 @@ def simulate_session(
     rng = np.random.default_rng([seed, 0x6A])
     dropped = gap_mask(motion.n_frames, rate, model.magnitude("frame_gaps"), rng)
     interrogator = Interrogator(instance, model, seed)
+    loop_motion = model.magnitude("loop_marker_motion") > 0.0
     poses = [forward(shape, th) for th in motion.theta[:: max(1, motion.n_frames // 50)]]
     centre = np.mean([p.palm_origin for p in poses], axis=0)
     forearm = -np.mean([p.palm_rotation[:, 0] for p in poses], axis=0)
@@ -222,7 +227,8 @@ def simulate_session(
                 moved: dict[str, FloatArray] = {}
                 for d, digit in enumerate(DIGITS):
                     route = route_fiber(looped, digit, instance.tunnels[digit],
-                                        instance.fibers[digit], previous[digit])
+                                        instance.fibers[digit], previous[digit],
+                                        model=route_model)
                     previous[digit] = route
                     unconverged += not route.converged
                     fibers[d], start[d] = route.points_mm, route.tunnel_start_mm
@@ -235,7 +241,7 @@ def simulate_session(
                 moved = geometry.moved_markers_hub[k] if geometry.moved_markers_hub else {}
                 incomplete += int(np.count_nonzero(start < 0.0))
             frame = mocap.capture(pose_w, w_from_h, with_object=motion.phase == "manipulation",
-                                  moved_hub_mm=moved)
+                                  moved_hub_mm=moved if loop_motion else {})
             markers_all[k] = frame.markers_mm
             by_digit = dict(zip(DIGITS, fibers, strict=True))
             bend = None

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fiberhand.fiberpath import root_for_placement, route_fiber
+from fiberhand.fiberpath import RouteModel, root_for_placement, route_fiber
 from fiberhand.glove import DIGITS, load_glove
 from fiberhand.handmodel import LOCATOR_INDEX, forward, neutral_pose, scale_hand
 from fiberhand.shape import reconstruct_shape, wavelengths_from_curve
@@ -31,9 +31,10 @@ def only(name: str) -> ErrorModel:
     return ErrorModel.clean().with_source(name, enabled=True)
 
 
-def true_fibers(theta: np.ndarray) -> dict[str, np.ndarray]:
+def true_fibers(theta: np.ndarray, route_model: RouteModel = "rod") -> dict[str, np.ndarray]:
     pose = forward(SHAPE, root_for_placement(GLOVE.hub.placement, theta))
-    return {d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber).points_mm for d in DIGITS}
+    return {d: route_fiber(pose, d, GLOVE.tunnel(d), GLOVE.fiber, model=route_model).points_mm
+            for d in DIGITS}
 
 
 def test_clean_world_changes_nothing_and_reconstructs_the_curve() -> None:
@@ -119,7 +120,9 @@ def test_lost_peaks_merge_or_leave_the_spectrum() -> None:
 def test_interrogator_loses_exactly_the_merged_peaks_of_a_tight_curl() -> None:
     theta = neutral_pose()
     theta[10:14] = np.radians([85.0, 0.0, 100.0, 70.0])  # index in a tight curl
-    fibers = true_fibers(theta)
+    # The spline's curl (about 6 mm radius at the PIP): tight enough to merge
+    # peaks. The rod's stays above 9 mm and merges none in this pose.
+    fibers = true_fibers(theta, route_model="spline")
     inst = glove_instance(GLOVE, 7, ErrorModel.clean())
     clean, valid_all = Interrogator(inst, ErrorModel.clean(), seed=1).read(fibers, 0.0)
     assert valid_all.all()

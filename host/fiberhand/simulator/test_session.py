@@ -8,6 +8,7 @@ import numpy as np
 
 from fiberhand.evaluation import MARKER_LABELS, marker_positions, resolve_markers
 from fiberhand.fiberpath import root_for_placement, route_fiber_rod, route_fiber_spline
+from fiberhand.fiberpath.rod import LOOP_PLAY_MM
 from fiberhand.glove import DIGITS, load_glove
 from fiberhand.handmodel import LOCATOR_INDEX, forward
 from fiberhand.recording import read_c3d, read_session
@@ -119,6 +120,35 @@ def test_clean_session_holds_exactly_the_physics(tmp_path: Path) -> None:
     assert c3d.names == s.marker_names
     np.testing.assert_allclose(c3d.markers_mm, s.markers_mm, atol=1e-3)  # float32 in C3D
     np.testing.assert_array_equal(c3d.t_ns, s.t_ns)
+
+
+def test_loop_markers_move_with_the_loops_the_tube_pushed(tmp_path: Path) -> None:
+    """With ``loop_marker_motion`` on, a marker glued on a fabric loop leaves the hand model.
+
+    It moves with its loop, whose centre (no loop offsets here: the locator
+    plus the marker's move) the tube pushed to within the loop's play of its
+    axis, the recorded fiber (+ the 1 mm sampling's chord). Every other
+    marker stays on the model.
+    """
+    model = ErrorModel.clean().with_source("loop_marker_motion", enabled=True)
+    _, _, _, s = _simulate(tmp_path / "loops.mcap", model)
+    resolved = resolve_markers(SUBJECT.true_shape)
+    loop_names = [f"{d}_intermediate" for d in DIGITS] + [f"{d}_proximal" for d in DIGITS[1:]]
+    fixed = [i for i, n in enumerate(MARKER_LABELS) if n not in loop_names]
+    moves = []
+    for k in range(s.n_frames):
+        pose_w = forward(SUBJECT.true_shape, MOTION.theta[k])
+        w = s.world_from_hub[k]
+        on_model = marker_positions(pose_w, resolved)
+        np.testing.assert_allclose(s.markers_mm[k, fixed], on_model[fixed], atol=1e-9)
+        for name in loop_names:
+            i = MARKER_LABELS.index(name)
+            move = s.markers_mm[k, i] - on_model[i]
+            loop = pose_w.locators[LOCATOR_INDEX[name]] + move
+            fiber = s.fibers_mm[k, DIGITS.index(name.split("_")[0])] @ w[:3, :3].T + w[:3, 3]
+            assert np.min(np.linalg.norm(fiber - loop, axis=1)) < LOOP_PLAY_MM + 0.5, name
+            moves.append(np.linalg.norm(move))
+    assert np.median(moves) > LOOP_PLAY_MM  # the tube pushed them beyond the play
 
 
 def test_seeded_sessions_repeat_and_seeds_matter(tmp_path: Path) -> None:
