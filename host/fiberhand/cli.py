@@ -30,11 +30,12 @@ traceback. Usage errors are argparse's (also status 2).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import zlib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -42,14 +43,26 @@ import numpy as np
 
 from fiberhand.glove import DIGITS, Glove, GloveFormatError, load_glove
 from fiberhand.registration import build_tunnel_tables, discrete_curvature
+from fiberhand.userinput import (
+    EXIT_USER_ERROR,
+    UserError,
+    input_file,
+    int_range,
+    output_file,
+    port_url,
+    positive_int,
+    positive_seconds,
+)
 
-EXIT_USER_ERROR = 2
+#: The firmware's largest table multiplier (firmware/registration/register.hpp,
+#: kMaxRegisterMultiplier; a test reads it there): beyond it fh_replay refuses every table.
+FIRMWARE_MAX_MULTIPLIER = 4
+#: More dons per subject than any dataset needs: a bound that keeps a typo from
+#: planning billions of recordings.
+MAX_SESSIONS = 1000
+
 TABLE_SUFFIX = ".fhtt"
 TABLES_INDEX = "tables.json"
-
-
-class UserError(Exception):
-    """A problem the user can fix; printed as one line, exit status 2."""
 
 
 # ---------------------------------------------------------------- glove
@@ -210,15 +223,29 @@ def _error_model(args: argparse.Namespace) -> Any:
     return model
 
 
-def _dataset_config(args: argparse.Namespace) -> Any:
-    from fiberhand.simulator.dataset import DatasetConfig, default_motion_files
+def _checked_motion_files(args: argparse.Namespace) -> tuple[Path, ...]:
+    """``--motion`` (or the default recordings), each loaded once, and ``--subjects``,
+    checked before any work: a bad file is a one-line error now, not in a worker later."""
+    from fiberhand.simulator.dataset import default_motion_files
+    from fiberhand.simulator.motion import load_leap
+    from fiberhand.simulator.subjects import available_subjects
 
     files = tuple(args.motion) if args.motion else tuple(default_motion_files())
     for f in files:
         if not f.is_file():
             raise UserError(f"motion file {f} does not exist")
-    return DatasetConfig(files, args.subjects, args.sessions, args.seed, _error_model(args),
-                         args.max_seconds)
+        load_leap(f)
+    if args.subjects > (n := available_subjects()):
+        raise UserError(f"--subjects {args.subjects}: the hand-size table has {n} hands in "
+                        "the glove's size range")
+    return files
+
+
+def _dataset_config(args: argparse.Namespace) -> Any:
+    from fiberhand.simulator.dataset import DatasetConfig
+
+    return DatasetConfig(_checked_motion_files(args), args.subjects, args.sessions, args.seed,
+                         _error_model(args), args.max_seconds)
 
 
 def _progress(args: argparse.Namespace, label: str) -> Any:
@@ -231,6 +258,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from fiberhand.simulator.dataset import MANIFEST, simulate_dataset
 
     config = _dataset_config(args)
+    existing = sorted(args.out.glob("*.mcap")) if args.out.is_dir() else []
+    if existing and not args.force:
+        raise UserError(f"{args.out} already holds {len(existing)} recording(s) (e.g. "
+                        f"{existing[0].name}); pass --force to overwrite them")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         manifest = simulate_dataset(args.out, config, workers=args.workers,
@@ -306,15 +337,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_budget(args: argparse.Namespace) -> int:
     from fiberhand.budget import BudgetConfig
     from fiberhand.budget.output import write_budget
-    from fiberhand.simulator.dataset import default_motion_files
-
-    files = tuple(args.motion) if args.motion else tuple(default_motion_files())
-    for f in files:
-        if not f.is_file():
-            raise UserError(f"motion file {f} does not exist")
-    if args.max_seconds is not None and not args.max_seconds > 0.0:
-        raise UserError(f"--max-seconds must be positive, got {args.max_seconds}")
-    config = BudgetConfig(files, args.subjects, args.seed, args.max_seconds,
+    config = BudgetConfig(_checked_motion_files(args), args.subjects, args.seed, args.max_seconds,
                           relock=not args.no_relock)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -336,8 +359,6 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from fiberhand.recording import read_session
     from fiberhand.reference import calibrate_placement, register_session, solve_session
 
-    if not args.session.is_file():
-        raise UserError(f"{args.session} does not exist")
     session = read_session(args.session)
     meta = session.metadata
     glove = load_glove(handedness=meta.handedness)
@@ -402,6 +423,23 @@ def _save_poses(path: Path, poses: list[Any]) -> None:
     except OSError as exc:
         raise UserError(f"cannot write {path}: {exc.strerror or exc}") from exc
     print(f"wrote {path}")
+
+
+@contextlib.contextmanager
+def _kept_on_link_loss(poses: list[Any], expected: int | None, out: Path | None
+                       ) -> Iterator[None]:
+    """A device error mid-run saves the poses received so far to ``out`` and says how many."""
+    from fiberhand.device.client import DeviceError
+
+    try:
+        yield
+    except DeviceError as exc:
+        of = f" of {expected}" if expected is not None else ""
+        kept = ""
+        if out is not None and poses:
+            _save_poses(out, poses)
+            kept = f"; the {len(poses)} poses received are in {out}"
+        raise UserError(f"device: {exc} after {len(poses)}{of} frames{kept}") from exc
 
 
 def _link_report(dev: Any) -> str:
@@ -470,6 +508,10 @@ def _cmd_device(args: argparse.Namespace) -> int:
                         if exc.code == "ERROR_LOCKED" and key is None:
                             raise UserError(f"device: {exc}; this record changes the factory "
                                             "calibration: pass --station-key") from exc
+                        if not exc.code:  # no answer: the device may or may not have it
+                            raise UserError(
+                                f"device: {exc}; whether the write took effect is unknown: "
+                                f"run `fiberhand device ... verify {args.file}`") from exc
                         raise
                     print(f"calibration written ({len(record)} bytes), sequence {seq}")
                 if args.action == "verify" or not args.no_verify:
@@ -478,11 +520,12 @@ def _cmd_device(args: argparse.Namespace) -> int:
                     print("verified: the device's calibration equals the file")
             elif args.action == "replay":
                 frames = session_file()
-                poses = []
-                for k, f in enumerate(frames):
-                    poses.append(dev.inject(f))
-                    if not args.quiet and (k + 1) % 300 == 0:
-                        print(f"replay: {k + 1}/{len(frames)} frames", file=sys.stderr)
+                poses: list[Any] = []
+                with _kept_on_link_loss(poses, len(frames), args.out):
+                    for k, f in enumerate(frames):
+                        poses.append(dev.inject(f))
+                        if not args.quiet and (k + 1) % 300 == 0:
+                            print(f"replay: {k + 1}/{len(frames)} frames", file=sys.stderr)
                 solved = sum(p.solved for p in poses)
                 print(f"replayed {len(poses)} frames through the device, {solved} solved; "
                       + _link_report(dev))
@@ -490,11 +533,12 @@ def _cmd_device(args: argparse.Namespace) -> int:
                     _save_poses(args.out, poses)
             elif args.action == "stream":
                 frames = session_file() if args.file is not None else None
-                poses = []
-                for pose in dev.stream(frames, idle_s=None if frames else args.seconds):
-                    poses.append(pose)
-                    if not args.quiet and len(poses) % 300 == 0:
-                        print(f"stream: {len(poses)} poses", file=sys.stderr)
+                poses = []  # the replay branch's list, typed there
+                with _kept_on_link_loss(poses, len(frames) if frames else None, args.out):
+                    for pose in dev.stream(frames, idle_s=None if frames else args.seconds):
+                        poses.append(pose)
+                        if not args.quiet and len(poses) % 300 == 0:
+                            print(f"stream: {len(poses)} poses", file=sys.stderr)
                 h = dev.counters_seen
                 sent = f" of {h.stream_sent} frames sent" if frames else ""
                 print(f"streamed {len(poses)} poses{sent}; " + _link_report(dev))
@@ -506,16 +550,6 @@ def _cmd_device(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------- parser
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -537,7 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tables", help="write the quantised per-digit tunnel tables")
     t.add_argument("--out", type=Path, required=True, help="output directory")
-    t.add_argument("--multiplier", type=_positive_int, default=3,
+    t.add_argument("--multiplier", type=positive_int, default=3,
                    help="upsampling multiplier (1..255)")
     glove_options(t)
     t.set_defaults(func=_cmd_tables)
@@ -547,8 +581,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--motion", type=Path, nargs="+", default=None, metavar="FILE.npz",
                        help="Leap-layout motion files for the manipulation phase "
                             "(default: five recordings from data/motion/leap)")
-        p.add_argument("--subjects", type=_positive_int, default=2, help="subjects (2)")
-        p.add_argument("--sessions", type=_positive_int, default=2,
+        p.add_argument("--subjects", type=positive_int, default=2, help="subjects (2)")
+        p.add_argument("--sessions", type=int_range(1, MAX_SESSIONS), default=2,
                        help="sessions per subject, a doff and don between them (2)")
         p.add_argument("--seed", type=int, default=0, help="dataset seed (0)")
         p.add_argument("--clean", action="store_true",
@@ -557,14 +591,16 @@ def build_parser() -> argparse.ArgumentParser:
                        help="switch these error sources off")
         p.add_argument("--set", nargs="+", default=[], metavar="SOURCE=VALUE",
                        help="switch a source on with this magnitude")
-        p.add_argument("--max-seconds", type=float, default=None, metavar="S",
+        p.add_argument("--max-seconds", type=positive_seconds, default=None, metavar="S",
                        help="cut every recording to S seconds (quick runs)")
-        p.add_argument("--workers", type=_positive_int, default=None,
+        p.add_argument("--workers", type=positive_int, default=None,
                        help="worker processes (default: the CPU count)")
         p.add_argument("--quiet", action="store_true", help="no progress lines")
 
     m = sub.add_parser("simulate", help="simulate glove and mocap recordings (MCAP + C3D)")
     dataset_options(m, "build/sessions")
+    m.add_argument("--force", action="store_true",
+                   help="overwrite recordings already in --out")
     m.set_defaults(func=_cmd_simulate)
 
     d = sub.add_parser("demo", help="simulate a dataset, run the float reference, align the "
@@ -580,63 +616,67 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--motion", type=Path, nargs="+", default=None, metavar="FILE.npz",
                    help="Leap-layout motion files for the manipulation phase "
                         "(default: five recordings from data/motion/leap)")
-    b.add_argument("--subjects", type=_positive_int, default=1, help="subjects (1)")
+    b.add_argument("--subjects", type=positive_int, default=1, help="subjects (1)")
     b.add_argument("--seed", type=int, default=0, help="dataset seed (0)")
-    b.add_argument("--max-seconds", type=float, default=None, metavar="S",
+    b.add_argument("--max-seconds", type=positive_seconds, default=None, metavar="S",
                    help="cut every recording to S seconds (quick runs)")
     b.add_argument("--no-relock", action="store_true",
                    help="registration without the wrong-minimum relock (the paper's tracker)")
-    b.add_argument("--workers", type=_positive_int, default=None,
+    b.add_argument("--workers", type=positive_int, default=None,
                    help="worker processes (default: the CPU count)")
     b.add_argument("--quiet", action="store_true", help="no progress lines")
     b.set_defaults(func=_cmd_budget)
 
     r = sub.add_parser("replay", help="run a recorded session through the x86 firmware "
                                       "(fh_replay) and optionally compare with the reference")
-    r.add_argument("session", type=Path, metavar="SESSION.mcap")
-    r.add_argument("--out", type=Path, default=None, metavar="POSES.npz",
+    r.add_argument("session", type=input_file, metavar="SESSION.mcap")
+    r.add_argument("--out", type=output_file, default=None, metavar="POSES.npz",
                    help="write the firmware's poses, statuses and start indices")
     r.add_argument("--compare", action="store_true",
                    help="also run the float reference and report the differences")
     r.add_argument("--placement", choices=("self", "nominal"), default="self",
                    help="hub placement given to both: self-calibrated on this recording "
                         "by the reference (default) or the glove's nominal one")
-    r.add_argument("--multiplier", type=_positive_int, default=3,
-                   help="upsampling multiplier of the tunnel tables (3)")
+    r.add_argument("--multiplier", type=int_range(1, FIRMWARE_MAX_MULTIPLIER), default=3,
+                   help=f"upsampling multiplier of the tunnel tables (3; the firmware takes "
+                        f"1..{FIRMWARE_MAX_MULTIPLIER})")
     r.set_defaults(func=_cmd_replay)
 
     v = sub.add_parser("device", help="talk to a glove's device over the link (or the x86 "
                                       "fiberhand-fw-sim)")
     where = v.add_mutually_exclusive_group(required=True)
-    where.add_argument("--port", help="serial device path or socket://host:port (pyserial URL)")
+    where.add_argument("--port", type=port_url,
+                       help="serial device path or socket://host:port (pyserial URL)")
     where.add_argument("--usb", metavar="VID:PID[:SERIAL]",
                        help="the USB device (libusb), e.g. 1209:0001 or 1209:0001:FH-L1-0007")
-    v.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply (5)")
+    v.add_argument("--timeout", type=positive_seconds, default=5.0,
+                   help="seconds to wait for a reply (5)")
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     vs = v.add_subparsers(dest="action", required=True, metavar="ACTION")
     vs.add_parser("info", help="hardware, firmware, glove id")
     vs.add_parser("counters", help="link and pipeline counters")
     vs.add_parser("reset", help="forget the previous frame")
     a = vs.add_parser("read-calib", help="save the device's calibration record")
-    a.add_argument("file", type=Path, metavar="OUT.pb")
+    a.add_argument("file", type=output_file, metavar="OUT.pb")
     a = vs.add_parser("write-calib", help="write a calibration record (verified by default)")
-    a.add_argument("file", type=Path, metavar="CALIB.pb")
+    a.add_argument("file", type=input_file, metavar="CALIB.pb")
     a.add_argument("--no-verify", action="store_true", help="skip the read-back")
     a.add_argument("--station-key", type=Path, default=os.environ.get("FIBERHAND_STATION_KEY"),
                    metavar="KEY", help="the station's key file (64 hex digits; default "
                    "$FIBERHAND_STATION_KEY): unlocks the factory calibration for this write")
     a = vs.add_parser("verify", help="compare the device's calibration with a file")
-    a.add_argument("file", type=Path, metavar="CALIB.pb")
+    a.add_argument("file", type=input_file, metavar="CALIB.pb")
     a = vs.add_parser("replay", help="run a recording's frames through the device, one "
                                      "command each (resent when lost: every frame answered)")
-    a.add_argument("file", type=Path, metavar="SESSION.mcap")
-    a.add_argument("--out", type=Path, default=None, metavar="POSES.npz")
+    a.add_argument("file", type=input_file, metavar="SESSION.mcap")
+    a.add_argument("--out", type=output_file, default=None, metavar="POSES.npz")
     a = vs.add_parser("stream", help="stream poses: the device's own frames, or a recording's "
                                      "sent as the interrogator would (not resent when lost)")
-    a.add_argument("--session", dest="file", type=Path, default=None, metavar="SESSION.mcap")
-    a.add_argument("--seconds", type=float, default=10.0,
+    a.add_argument("--session", dest="file", type=input_file, default=None,
+                   metavar="SESSION.mcap")
+    a.add_argument("--seconds", type=positive_seconds, default=10.0,
                    help="without --session: stop after this long without a pose (10)")
-    a.add_argument("--out", type=Path, default=None, metavar="POSES.npz")
+    a.add_argument("--out", type=output_file, default=None, metavar="POSES.npz")
     v.set_defaults(func=_cmd_device)
 
     from fiberhand.canbridge.commands import add_commands as add_can_commands
@@ -650,9 +690,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``fiberhand`` console script; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse refused the arguments (2) or printed --help (0)
+        return exc.code if isinstance(exc.code, int) else EXIT_USER_ERROR
     try:
         status: int = args.func(args)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader closed the pipe (``fiberhand glove | head``): nothing left to say.
+        # Point stdout at devnull so the interpreter's final flush does not fail too.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (GloveFormatError, ValueError, UserError) as exc:
         message = " ".join(str(exc).split())  # one line, whatever the message holds
         print(f"fiberhand: error: {message}", file=sys.stderr)

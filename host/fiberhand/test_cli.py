@@ -122,10 +122,9 @@ def test_bad_files_and_dirs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     for argv in (["glove", "--handedness", "both"], ["demo", "--subjects", "0"], []):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        assert exc.value.code == 2
-    capsys.readouterr()
+        assert main(argv) == 2
+        assert "error: " in capsys.readouterr().err
+    assert main(["--help"]) == 0
 
 
 def test_simulate_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -150,3 +149,75 @@ def test_readme_example_runs(capsys: pytest.CaptureFixture[str]) -> None:
     for code in blocks:
         exec(compile(code, str(README), "exec"), {"__name__": "readme_example"})
     assert "tunnel start" in capsys.readouterr().out
+
+
+def _refusal(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    """Run ``argv``; it must exit 2 before any work, with no traceback. Returns stderr."""
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "Traceback" not in err
+    return err
+
+
+def _hostile_cases(tmp: Path) -> list[tuple[list[str], str]]:
+    empty = tmp / "empty.npz"
+    empty.write_bytes(b"")
+    binary = tmp / "x.c3d"
+    binary.write_bytes(b"abc\xff\xfe\x00")
+    some_file = tmp / "some.mcap"
+    some_file.write_bytes(b"")
+    held = tmp / "held"
+    held.mkdir()
+    (held / "S00_session0_range_of_motion.mcap").write_bytes(b"")
+    out = str(tmp / "out")
+    factory = ["calibrate", "factory", "--glove", str(some_file), "--mocap", str(some_file),
+               "--glove-id", "G"]
+    return [
+        (["simulate", "--out", out, "--max-seconds", "inf"], "finite number of seconds"),
+        (["simulate", "--out", out, "--max-seconds", "nan"], "finite number of seconds"),
+        (["budget", "--out", out, "--max-seconds", "0"], "finite number of seconds"),
+        (["simulate", "--out", out, "--motion", str(empty)], "not a readable .npz archive"),
+        (["simulate", "--out", out, "--subjects", "100000000000"], "hands in the glove's size"),
+        (["simulate", "--out", out, "--sessions", "100000000000"], "must be in 1..1000"),
+        (["simulate", "--out", str(held)], "pass --force"),
+        (["glove", "--file", str(binary)], "x.c3d: not a JSON glove description"),
+        (["glove", "--file", str(tmp)], "cannot read it"),
+        (["device", "--port", "socket://127.0.0.1", "info"], "expected socket://HOST:PORT"),
+        (["device", "--port", "socket://127.0.0.1:abc", "info"], "port must be a number"),
+        (["device", "--port", "socket://127.0.0.1:99999", "info"], "port must be a number"),
+        (["device", "--port", "/dev/null", "--timeout", "-1", "info"], "finite number"),
+        (["device", "--port", "/dev/null", "read-calib", "/nonexistent/x.pb"],
+         "directory /nonexistent does not exist"),
+        (["device", "--port", "/dev/null", "write-calib", "/nonexistent.pb"], "does not exist"),
+        (["device", "--port", "/dev/null", "replay", str(some_file), "--out", str(tmp)],
+         "is a directory"),
+        (["replay", str(some_file), "--multiplier", "8"], "must be in 1..4"),
+        (["replay", "/nonexistent.mcap"], "does not exist"),
+        (["replay", str(some_file), "--out", "/nonexistent/p.npz"], "does not exist"),
+        ([*factory, "--out", str(tmp)], "is a directory"),
+        ([*factory, "--out", out, "--limits", "max_fmkpe_mm=nan"], "finite number >= 0"),
+        ([*factory, "--out", out, "--limits", "min_scored_frames=-5"], "finite number >= 0"),
+        (["can-bridge", "--port", "socket://h"], "expected socket://HOST:PORT"),
+        (["can-monitor", "--timeout", "inf"], "finite number of seconds"),
+    ]
+
+
+def test_hostile_arguments_are_refused_before_any_work(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, message in _hostile_cases(tmp_path):
+        err = _refusal(argv, capsys)
+        assert message in err, (argv, err)
+        assert not (tmp_path / "out").exists(), argv  # nothing was started
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path: Path) -> None:
+    """``fiberhand glove | true``: the reader has gone before the first line (``true``
+    exits while the interpreter starts); no BrokenPipeError, status 0."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        f"{sys.executable} -m fiberhand glove | true; echo \"status ${{PIPESTATUS[0]}}\"",
+        shell=True, executable="/bin/bash", capture_output=True, text=True, check=False)
+    assert proc.stderr == "" and proc.stdout.strip() == "status 0"

@@ -94,8 +94,8 @@ def test_budget_text_names_the_stages(short_budget) -> None:
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--max-seconds", "0"], "--max-seconds must be positive"),
     (["--motion", "/nonexistent.npz"], "does not exist"),
+    (["--subjects", "100000"], "hands in the glove's size range"),
 ])
 def test_cli_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                argv: list[str], message: str) -> None:

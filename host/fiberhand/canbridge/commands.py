@@ -24,7 +24,14 @@ from types import FrameType
 from typing import Any
 
 from fiberhand.canbridge.layout import DEFAULT_BASE_ID, MESSAGE_BYTES, MESSAGES
-from fiberhand.cli import UserError
+from fiberhand.userinput import (
+    UserError,
+    input_file,
+    output_file,
+    port_url,
+    positive_int,
+    positive_seconds,
+)
 
 PROGRESS_EVERY = 60  # frames (one second at 60 Hz)
 
@@ -48,23 +55,25 @@ def add_commands(sub: Any) -> None:
     """Add can-bridge and can-monitor to the ``fiberhand`` subparsers."""
     b = sub.add_parser("can-bridge", help="publish the device's pose frames on a CAN-FD bus "
                                           "(proto/can/fiberhand.dbc)")
-    b.add_argument("--port", required=True,
+    b.add_argument("--port", type=port_url, required=True,
                    help="the device: serial device path or socket://host:port")
-    b.add_argument("--session", type=Path, default=None, metavar="SESSION.mcap",
+    b.add_argument("--session", type=input_file, default=None, metavar="SESSION.mcap",
                    help="replay this recording through the device and publish each pose "
                         "(default: the device's own pose stream)")
     b.add_argument("--asap", action="store_true",
                    help="with --session: publish as fast as the device answers "
                         "(default: at the recording's own rate)")
-    b.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the device")
+    b.add_argument("--timeout", type=positive_seconds, default=5.0,
+                   help="seconds to wait for the device")
     _bus_options(b)
     b.set_defaults(func=cmd_can_bridge)
 
     m = sub.add_parser("can-monitor", help="decode and check fiberhand pose frames on a CAN bus")
-    m.add_argument("--count", type=int, default=None, metavar="N", help="stop after N frames")
-    m.add_argument("--timeout", type=float, default=None, metavar="S",
+    m.add_argument("--count", type=positive_int, default=None, metavar="N",
+                   help="stop after N frames")
+    m.add_argument("--timeout", type=positive_seconds, default=None, metavar="S",
                    help="stop when no pose frame arrived for S seconds")
-    m.add_argument("--output", type=Path, default=None, metavar="POSES.jsonl",
+    m.add_argument("--output", type=output_file, default=None, metavar="POSES.jsonl",
                    help="write each frame's values as one JSON line")
     _bus_options(m)
     m.set_defaults(func=cmd_can_monitor)
@@ -109,8 +118,6 @@ def cmd_can_bridge(args: argparse.Namespace) -> int:
     from fiberhand.canbridge.codec import PoseEncoder
     from fiberhand.device.client import DeviceClient, DeviceError
 
-    if args.session is not None and not args.session.is_file():
-        raise UserError(f"{args.session} does not exist")
     encoder = PoseEncoder(args.base_id, args.extended_id)
     counters = BridgeCounters()
 

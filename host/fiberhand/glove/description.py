@@ -159,6 +159,11 @@ def load_glove(path: str | Path | None = None, handedness: str = "right") -> Glo
         raise GloveFormatError(f"{file}: no such glove description file") from exc
     except json.JSONDecodeError as exc:
         raise GloveFormatError(f"{file}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    except UnicodeDecodeError as exc:
+        raise GloveFormatError(f"{file}: not a JSON glove description (not UTF-8 text at "
+                               f"byte {exc.start})") from exc
+    except OSError as exc:
+        raise GloveFormatError(f"{file}: cannot read it ({exc.strerror or exc})") from exc
     if handedness not in ("right", "left"):
         raise GloveFormatError(f"handedness must be 'right' or 'left', not {handedness!r}")
     glove = parse_glove(document, origin=str(file))

@@ -15,6 +15,7 @@ the retargeting interpolates across them.
 from __future__ import annotations
 
 import enum
+import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,8 +153,9 @@ def load_leap(path: str | Path) -> LeapRecording:
             arrays = {k: npz[k] for k in npz.files}
     except FileNotFoundError as exc:
         raise MotionFormatError(f"{file}: no such motion file") from exc
-    except (OSError, ValueError) as exc:
-        raise MotionFormatError(f"{file}: not a readable .npz archive ({exc})") from exc
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise MotionFormatError(f"{file}: not a readable .npz archive "
+                                f"({exc or type(exc).__name__})") from exc
     return parse_leap(arrays, name=file.stem)
 
 

@@ -133,6 +133,11 @@ def eligible_rows(hands: AnsurHands,
     return np.flatnonzero(ok).astype(np.int64)
 
 
+def available_subjects(length_range: tuple[float, float] = GLOVE_HAND_LENGTH_RANGE_MM) -> int:
+    """How many distinct subjects `sample_subjects` can draw (the eligible ANSUR hands)."""
+    return int(eligible_rows(load_ansur(), length_range).size)
+
+
 def sample_subjects(
     n: int,
     seed: int,

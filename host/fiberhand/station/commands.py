@@ -23,17 +23,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from fiberhand.cli import UserError
+from fiberhand.userinput import UserError, input_file, output_file
 
 EXIT_FAILED_LIMITS = 1
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--glove", type=Path, required=True, metavar="SESSION.mcap",
+    p.add_argument("--glove", type=input_file, required=True, metavar="SESSION.mcap",
                    help="the glove recording (MCAP; its wavelength frames)")
-    p.add_argument("--mocap", type=Path, required=True, metavar="CAPTURE.c3d|.csv",
+    p.add_argument("--mocap", type=input_file, required=True, metavar="CAPTURE.c3d|.csv",
                    help="the motion capture of the same session: C3D or a Motive CSV export")
-    p.add_argument("--marker-set", type=Path, default=None, metavar="FILE.json",
+    p.add_argument("--marker-set", type=input_file, default=None, metavar="FILE.json",
                    help="label -> marker mapping (default: the built-in marker_set_v1.json)")
     p.add_argument("--up", choices=("y", "z"), default=None,
                    help="the capture's up axis (default: z for C3D, y for Motive); checked "
@@ -43,10 +43,10 @@ def _common(p: argparse.ArgumentParser) -> None:
                         "(cross-correlate; within half a frame of 0 = shared)")
     p.add_argument("--limits", nargs="+", default=[], metavar="NAME=VALUE",
                    help="station limits (fiberhand/station/README.md), e.g. max_fmkpe_mm=20")
-    p.add_argument("--log", type=Path, default=None, metavar="LOG.jsonl",
+    p.add_argument("--log", type=output_file, default=None, metavar="LOG.jsonl",
                    help="station log to append to (default: station_log.jsonl beside --out, "
                         "or beside --calibration)")
-    p.add_argument("--report", type=Path, default=None, metavar="REPORT.json",
+    p.add_argument("--report", type=output_file, default=None, metavar="REPORT.json",
                    help="also write the full summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -60,14 +60,14 @@ def add_commands(sub: Any) -> None:
                                       "session and write the calibration record")
     _common(f)
     f.add_argument("--glove-id", required=True, help="the glove's id (as the device reports it)")
-    f.add_argument("--out", type=Path, required=True, metavar="CALIB.pb",
+    f.add_argument("--out", type=output_file, required=True, metavar="CALIB.pb",
                    help="the calibration record to write (only if it passes)")
     f.add_argument("--station-id", default="", help="this station's id (logged, in the record)")
     f.set_defaults(func=cmd_factory)
     t = cs.add_parser("transfer", help="apply a calibration to another session and compare "
                                        "with that session's own alignment")
     _common(t)
-    t.add_argument("--calibration", type=Path, required=True, metavar="CALIB.pb")
+    t.add_argument("--calibration", type=input_file, required=True, metavar="CALIB.pb")
     t.set_defaults(func=cmd_transfer)
 
 
@@ -90,15 +90,6 @@ def _limits(args: argparse.Namespace) -> Any:
     from fiberhand.station.workflow import StationLimits
 
     return StationLimits.parse(args.limits)
-
-
-def _check_inputs(args: argparse.Namespace) -> None:
-    for name in ("glove", "mocap"):
-        path = getattr(args, name)
-        if not path.is_file():
-            raise UserError(f"--{name} {path} does not exist")
-    if args.marker_set is not None and not args.marker_set.is_file():
-        raise UserError(f"--marker-set {args.marker_set} does not exist")
 
 
 def _print_result(s: dict[str, Any], tables: str) -> None:
@@ -132,13 +123,11 @@ def _write_report(path: Path | None, summary: dict[str, Any]) -> None:
 def cmd_factory(args: argparse.Namespace) -> int:
     from fiberhand.station.workflow import factory_calibration, write_factory_outputs
 
-    _check_inputs(args)
-    if not args.out.parent.is_dir():
-        raise UserError(f"--out: directory {args.out.parent} does not exist")
     log = args.log or args.out.parent / "station_log.jsonl"
+    limits = _limits(args)  # refused now, before minutes of work
     result = factory_calibration(args.glove, args.mocap, glove_id=args.glove_id,
                                  station_id=args.station_id, marker_set=args.marker_set,
-                                 up=args.up, sync=args.sync, limits=_limits(args),
+                                 up=args.up, sync=args.sync, limits=limits,
                                  progress=_progress(args))
     try:
         write_factory_outputs(result, args.out, log)
@@ -160,13 +149,11 @@ def cmd_factory(args: argparse.Namespace) -> int:
 def cmd_transfer(args: argparse.Namespace) -> int:
     from fiberhand.station.workflow import append_log, transfer_calibration
 
-    _check_inputs(args)
-    if not args.calibration.is_file():
-        raise UserError(f"--calibration {args.calibration} does not exist")
     log = args.log or args.calibration.parent / "station_log.jsonl"
+    limits = _limits(args)
     result = transfer_calibration(args.calibration.read_bytes(), args.glove, args.mocap,
                                   marker_set=args.marker_set, up=args.up, sync=args.sync,
-                                  limits=_limits(args), calibration_source=args.calibration.name,
+                                  limits=limits, calibration_source=args.calibration.name,
                                   progress=_progress(args))
     try:
         append_log(log, result.summary)

@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import tempfile
 import time
@@ -130,9 +131,12 @@ class StationLimits:
                 raise StationError(f"limit {item!r}: expected NAME=VALUE with NAME one of "
                                    f"{', '.join(names)}")
             try:
-                values[name] = int(text) if names[name].type in (int, "int") else float(text)
+                value = int(text) if names[name].type in (int, "int") else float(text)
             except ValueError:
                 raise StationError(f"limit {name}: {text!r} is not a number") from None
+            if not math.isfinite(value) or value < 0:
+                raise StationError(f"limit {name}: must be a finite number >= 0, got {text}")
+            values[name] = value
         return cls(**values)
 
 
