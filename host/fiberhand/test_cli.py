@@ -221,3 +221,12 @@ def test_a_closed_pipe_ends_quietly(tmp_path: Path) -> None:
         f"{sys.executable} -m fiberhand glove | true; echo \"status ${{PIPESTATUS[0]}}\"",
         shell=True, executable="/bin/bash", capture_output=True, text=True, check=False)
     assert proc.stderr == "" and proc.stdout.strip() == "status 0"
+
+
+def test_the_replay_multiplier_bound_is_the_firmwares() -> None:
+    from fiberhand.cli import FIRMWARE_MAX_MULTIPLIER
+
+    header = (Path(__file__).resolve().parents[2] / "firmware" / "registration"
+              / "register.hpp").read_text()
+    found = re.search(r"constexpr int kMaxRegisterMultiplier = (\d+);", header)
+    assert found and int(found.group(1)) == FIRMWARE_MAX_MULTIPLIER

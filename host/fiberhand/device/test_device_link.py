@@ -280,3 +280,33 @@ def test_power_cut_during_a_calibration_write_keeps_old_or_new(tmp_path: Path) -
         if cut < total:
             assert now == old, f"cut after {cut}: the write committed early"
     assert outcomes["new"] >= 1 and outcomes["old"] >= len(offsets) - 2
+
+
+def test_a_device_lost_mid_replay_keeps_the_poses_received(
+        tmp_path: Path, device: SimDevice, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """The device process dies after 12 frames: the CLI saves those 12 poses and says so."""
+    from fiberhand.cli import main
+
+    _, session = short_session(tmp_path / "s.mcap", ErrorModel(), 0.5, 21)  # 30 frames
+    with DeviceClient(device.url) as client:
+        client.write_calibration(record_for(session), station_key=STATION_KEY)
+    inject = DeviceClient.inject
+    done = []
+
+    def inject_then_die(self: DeviceClient, frame: object) -> object:
+        pose = inject(self, frame)
+        done.append(pose)
+        if len(done) == 12:
+            device.stop()  # the real process, killed: the link is lost
+        return pose
+
+    monkeypatch.setattr(DeviceClient, "inject", inject_then_die)
+    out = tmp_path / "partial.npz"
+    assert main(["device", "--port", device.url, "--quiet", "replay",
+                 str(tmp_path / "s.mcap"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "after 12 of 30 frames" in err and f"the 12 poses received are in {out}" in err
+    with np.load(out) as saved:
+        assert saved["t_ns"].shape == (12,)
+        np.testing.assert_array_equal(saved["t_ns"], [p.t_ns for p in done])
