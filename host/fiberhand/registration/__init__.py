@@ -4,9 +4,17 @@ Kernels (``kernels.py``): :func:`discrete_curvature`, :func:`kabsch`,
 :func:`upsample`. Tables (``tables.py``): :class:`TunnelTable` and its
 quantised binary layout, :func:`build_tunnel_tables`. One frame
 (``register.py``): :func:`register_fiber`. Over time (``tracker.py``):
-:class:`FiberRegistrar`. See README.md.
+:class:`FiberRegistrar`. In the gratings' own domain (``gratings.py``, not
+in the pipeline yet): :func:`register_gratings`. See README.md.
 """
 
+from fiberhand.registration.gratings import (
+    END_MARGIN_MM,
+    MIN_GRATINGS,
+    GratingRegistration,
+    register_gratings,
+    tunnel_bishop,
+)
 from fiberhand.registration.kernels import (
     curvature_match_cost,
     discrete_curvature,
@@ -38,10 +46,11 @@ from fiberhand.registration.tracker import (
 )
 
 __all__ = [
-    "CURVATURE_FRAC_BITS", "HEADER_SIZE", "LAYOUT_VERSION", "MAGIC", "MAX_SLIDE_MM_PER_FRAME",
-    "POINT_FRAC_BITS", "RESET_GAP_S", "ROTATION_FRAC_BITS", "Alignment", "FiberRegistrar",
+    "CURVATURE_FRAC_BITS", "END_MARGIN_MM", "HEADER_SIZE", "LAYOUT_VERSION", "MAGIC",
+    "MAX_SLIDE_MM_PER_FRAME", "MIN_GRATINGS", "POINT_FRAC_BITS", "RESET_GAP_S",
+    "ROTATION_FRAC_BITS", "Alignment", "FiberRegistrar", "GratingRegistration",
     "RegistrarCounters", "RegistrationResult", "TunnelTable", "build_tunnel_table",
     "build_tunnel_tables", "curvature_match_cost", "default_window_half_width",
-    "discrete_curvature", "kabsch", "register_fiber", "relative_minima", "table_size_bytes",
-    "upsample", "upsampling_matrix",
+    "discrete_curvature", "kabsch", "register_fiber", "register_gratings", "relative_minima",
+    "table_size_bytes", "tunnel_bishop", "upsample", "upsampling_matrix",
 ]
