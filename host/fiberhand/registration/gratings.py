@@ -24,15 +24,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from fiberhand.glove import FiberSpec, TunnelSpec
 from fiberhand.registration.kernels import FloatArray, IntArray
 from fiberhand.registration.register import Status
 from fiberhand.registration.tables import TunnelTable
 from fiberhand.shape.forward import CurveCurvature, curvature_from_curve
-
-BoolArray = NDArray[np.bool_]
 
 #: Gratings closer than this to either end of the tunnel are left out. The fiber's
 #: curvature steps there (straight outlet run, free fiber past the entrance), and a
