@@ -24,6 +24,8 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <cerrno>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -37,11 +39,24 @@ namespace {
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // 24 KiB per calibration slot
 
+constexpr const char* kUsage =
+    "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left] "
+    "[--secret-file FILE] [--power-cut-after N]\n";
+
 int usage() {
-  std::fprintf(stderr,
-               "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left] "
-               "[--secret-file FILE] [--power-cut-after N]\n");
+  std::fputs(kUsage, stderr);
   return 2;
+}
+
+// A whole decimal integer in [lo, hi]: no sign games, no trailing text, no overflow.
+bool parse_int(const char* text, long long lo, long long hi, long long* out) {
+  if (*text == '\0') return false;
+  char* end = nullptr;
+  errno = 0;
+  const long long v = std::strtoll(text, &end, 10);
+  if (errno != 0 || *end != '\0' || v < lo || v > hi) return false;
+  *out = v;
+  return true;
 }
 
 bool send_all(int fd, const uint8_t* data, size_t n) {
@@ -98,7 +113,14 @@ int main(int argc, char** argv) {
     } else if (std::strcmp(argv[i], "--left") == 0) {
       id.left = true;
     } else if (std::strcmp(argv[i], "--power-cut-after") == 0 && i + 1 < argc) {
-      cut_after = std::strtoll(argv[++i], nullptr, 10);
+      if (!parse_int(argv[++i], 0, INT64_MAX, &cut_after)) {
+        std::fprintf(stderr, "fiberhand-fw-sim: --power-cut-after: expected a byte count >= 0, "
+                     "got '%s'\n", argv[i]);
+        return 2;
+      }
+    } else if (std::strcmp(argv[i], "--help") == 0 || std::strcmp(argv[i], "-h") == 0) {
+      std::fputs(kUsage, stdout);
+      return 0;
     } else {
       return usage();
     }
@@ -114,7 +136,12 @@ int main(int argc, char** argv) {
   const char* colon = std::strrchr(listen_at, ':');
   if (colon == nullptr || static_cast<size_t>(colon - listen_at) >= sizeof host) return usage();
   std::memcpy(host, listen_at, static_cast<size_t>(colon - listen_at));
-  const int port = std::atoi(colon + 1);
+  long long port = 0;
+  if (!parse_int(colon + 1, 0, 65535, &port)) {
+    std::fprintf(stderr, "fiberhand-fw-sim: --listen %s: the port must be 0..65535 (0: any free "
+                 "one)\n", listen_at);
+    return 2;
+  }
 
   static fh::FileFlash flash(flash_path, 2 * kSlot, kSector);
   if (!flash.ok()) {

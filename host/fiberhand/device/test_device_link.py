@@ -310,3 +310,23 @@ def test_a_device_lost_mid_replay_keeps_the_poses_received(
     with np.load(out) as saved:
         assert saved["t_ns"].shape == (12,)
         np.testing.assert_array_equal(saved["t_ns"], [p.t_ns for p in done])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--listen", "127.0.0.1:abc"], "the port must be 0..65535"),
+    (["--listen", "127.0.0.1:99999"], "the port must be 0..65535"),
+    (["--listen", "127.0.0.1:0", "--power-cut-after", "abc"], "expected a byte count >= 0"),
+    (["--listen", "127.0.0.1:0", "--power-cut-after", "-1"], "expected a byte count >= 0"),
+])
+def test_the_device_process_refuses_bad_arguments(tmp_path: Path, args: list[str],
+                                                  message: str) -> None:
+    import subprocess
+
+    from fiberhand.firmware.replay import firmware_binary
+
+    proc = subprocess.run([str(firmware_binary("fiberhand-fw-sim")), *args, "--flash",
+                           str(tmp_path / "f.bin")], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and message in proc.stderr and proc.stdout == ""
+    shown = subprocess.run([str(firmware_binary("fiberhand-fw-sim")), "--help"],
+                           capture_output=True, text=True, timeout=60)
+    assert shown.returncode == 0 and shown.stdout.startswith("usage: fiberhand-fw-sim")
