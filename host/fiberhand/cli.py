@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.metadata
 import json
 import os
 import sys
@@ -556,6 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fiberhand",
         description="fiberhand host tools: glove description, tables, simulator, demo.")
+    parser.add_argument("--version", action="version",
+                        version=f"fiberhand {importlib.metadata.version('fiberhand')}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def glove_options(p: argparse.ArgumentParser) -> None:

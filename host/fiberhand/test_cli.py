@@ -125,6 +125,9 @@ def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
         assert main(argv) == 2
         assert "error: " in capsys.readouterr().err
     assert main(["--help"]) == 0
+    assert "COMMAND" in capsys.readouterr().out
+    assert main(["--version"]) == 0
+    assert re.fullmatch(r"fiberhand \d+\.\d+\.\d+\n", capsys.readouterr().out)
 
 
 def test_simulate_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
