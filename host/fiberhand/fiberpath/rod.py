@@ -37,7 +37,7 @@ Physical constants and their sources: README.md in this folder.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -155,6 +155,13 @@ class Skin:
             np.zeros(0),
         )
 
+    @cached_property
+    def _profile_tables(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Raveled knots and heights (nb m), and the pieces' slopes (nb (m - 1)): built once."""
+        kn, hk = self.slab_knots, self.slab_height
+        slopes = (hk[:, 1:] - hk[:, :-1]) / (kn[:, 1:] - kn[:, :-1])
+        return kn.ravel(), hk.ravel(), slopes.ravel()
+
     def depth(self, p: FloatArray, floor: float = 0.0) -> tuple[FloatArray, FloatArray]:
         """Depth inside the skin (mm) of points p (n, 3), and its gradient (n, 3).
 
@@ -166,15 +173,17 @@ class Skin:
         best = np.full(n, floor)
         grad = np.zeros((n, 3))
         if self.slab_origin.shape[0]:
+            knots, heights, slopes = self._profile_tables
             d = p[:, None, :] - self.slab_origin[None]
             a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
-            a = np.clip(a_raw, self.slab_extent[None, :, 0], self.slab_extent[None, :, 1])
-            kn, hk = self.slab_knots, self.slab_height
-            seg = np.sum(a[..., None] > kn[None, :, 1:-1], axis=2)  # (n, nb) piece of the profile
-            cols = np.arange(kn.shape[0])[None, :]
-            k0, h0 = kn[cols, seg], hk[cols, seg]
-            slope = (hk[cols, seg + 1] - h0) / (kn[cols, seg + 1] - k0)
-            h = h0 + slope * (a - k0)
+            a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
+            # Piece of the profile, as an index into the raveled (nb, m) tables.
+            m = self.slab_knots.shape[1]
+            piece = np.arange(0, self.slab_knots.size, m)[None, :] + np.zeros(a.shape, np.intp)
+            for j in range(1, m - 1):
+                piece += a > self.slab_knots[:, j]
+            slope = slopes[piece - piece // m]  # slopes is (nb, m - 1) raveled
+            h = heights[piece] + slope * (a - knots[piece])
             perp = d - a[..., None] * self.slab_x[None]
             rho = np.sqrt(np.einsum("nkj,nkj->nk", perp, perp))
             depth = h - rho
