@@ -35,6 +35,7 @@ from typing import Literal
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.linalg.lapack import dgtsv
 from scipy.spatial.transform import Rotation
 
 from fiberhand.fiberpath._common import (
@@ -239,12 +240,42 @@ def _moved_ends(nodes: FloatArray, problem: RodProblem) -> FloatArray:
 
 
 def _rod_curve(rod: RodSolution, start_dir: FloatArray, end_dir: FloatArray) -> FloatArray:
-    """Dense points of the C2 cubic through the rod's nodes (arc parameter, clamped tangents)."""
-    n = rod.nodes.shape[0] - 1
-    s = np.linspace(0.0, rod.length_mm, n + 1)
-    spline = CubicSpline(s, rod.nodes, bc_type=((1, start_dir), (1, end_dir)))
+    """Dense points of the C2 cubic through the rod's nodes (arc parameter, clamped tangents).
+
+    scipy's ``CubicSpline(s, nodes, bc_type=((1, start_dir), (1, end_dir)))``
+    sampled at the dense parameters, step for step the same arithmetic (so
+    the same values), without its input checks and PPoly object, which cost
+    more than the spline itself at this size.
+    """
+    y = rod.nodes
+    n = y.shape[0] - 1
+    x = np.linspace(0.0, rod.length_mm, n + 1)
+    dx = np.diff(x)
+    dxr = dx[:, None]
+    slope = np.diff(y, axis=0) / dxr
+    # The tridiagonal system for the node tangents (first derivative given at both ends).
+    diag = np.ones(n + 1)
+    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
+    upper = np.zeros(n)
+    upper[1:] = dx[:-1]
+    lower = np.zeros(n)
+    lower[:-1] = dx[1:]
+    rhs = np.empty((n + 1, 3))
+    rhs[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    rhs[0], rhs[-1] = start_dir, end_dir
+    *_, tangent, info = dgtsv(lower, diag, upper, rhs, 1, 1, 1, 1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"rod curve: tridiagonal solve failed (info {info})")
+    # Hermite coefficients per interval, highest power first (CubicHermiteSpline).
+    t = (tangent[:-1] + tangent[1:] - 2 * slope) / dxr
+    c3, c2, c1, c0 = t / dxr, (slope - tangent[:-1]) / dxr - t, tangent[:-1], y[:-1]
     n_dense = max(int(np.ceil(rod.length_mm / DENSE_STEP_MM)), 2)
-    return np.asarray(spline(np.linspace(0.0, rod.length_mm, n_dense + 1)))
+    xs = np.linspace(0.0, rod.length_mm, n_dense + 1)
+    # PPoly's interval: x[i] <= xs < x[i + 1], the last one closed on the right.
+    i = np.minimum(np.searchsorted(x, xs, side="right") - 1, n - 1)
+    u = (xs - x[i])[:, None]
+    u2 = u * u
+    return np.asarray(c0[i] + c1[i] * u + c2[i] * u2 + c3[i] * (u2 * u))
 
 
 def rod_problem(
@@ -353,9 +384,11 @@ def digit_skin(
                        entrance),
         ]
     m = max(len(s[3]) for s in slabs)
-    knots = np.array(
-        [np.pad(s[3], (0, m - len(s[3])), mode="edge") for s in slabs], dtype=np.float64
-    )
+
+    def padded(values: list[float]) -> list[float]:  # repeat the last value up to m
+        return list(values) + [values[-1]] * (m - len(values))
+
+    knots = np.array([padded(s[3]) for s in slabs], dtype=np.float64)
     # Pad repeated knots with distinct values so np.interp and the slopes stay defined.
     knots = knots + np.arange(m)[None, :] * 1e-9
     return Skin(
@@ -364,9 +397,7 @@ def digit_skin(
         slab_z=np.array([s[1][:, 2] for s in slabs]),
         slab_extent=np.array([s[2] for s in slabs]),
         slab_knots=knots,
-        slab_height=np.array(
-            [np.pad(s[4], (0, m - len(s[4])), mode="edge") for s in slabs], dtype=np.float64
-        ),
+        slab_height=np.array([padded(s[4]) for s in slabs], dtype=np.float64),
         cyl_centre=np.zeros((0, 3)),
         cyl_axis=np.zeros((0, 3)),
         cyl_x_prox=np.zeros((0, 3)),
