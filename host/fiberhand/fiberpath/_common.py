@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,14 +46,24 @@ class FiberRoute:
     loops_mm: dict[str, FloatArray] | None = None
 
 
+# np.linalg.norm's own arithmetic (sqrt of x.dot(x); of add.reduce(x * x) along rows)
+# without its dispatch, which dominates on 3-vectors and short point lists.
+def norm(v: FloatArray) -> float:
+    return math.sqrt(v.dot(v))
+
+
+def row_norms(v: FloatArray) -> FloatArray:
+    return np.asarray(np.sqrt(np.add.reduce(v * v, axis=1)))
+
+
 def arc_length(points: FloatArray) -> float:
-    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+    return float(np.sum(row_norms(points[1:] - points[:-1])))
 
 
 def unit(v: FloatArray) -> FloatArray:
-    return np.asarray(v / np.linalg.norm(v))
+    return np.asarray(v / norm(v))
 
 
 def line(a: FloatArray, b: FloatArray) -> FloatArray:
-    n = max(int(np.ceil(np.linalg.norm(b - a) / DENSE_STEP_MM)), 1)
+    n = max(int(np.ceil(norm(b - a) / DENSE_STEP_MM)), 1)
     return np.asarray(a + np.outer(np.linspace(0.0, 1.0, n + 1), b - a))

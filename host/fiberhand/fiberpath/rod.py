@@ -36,13 +36,16 @@ Physical constants and their sources: README.md in this folder.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solveh_banded
+from scipy.linalg.lapack import dpbsv
 from scipy.optimize import minimize
+
+from fiberhand.fiberpath._common import arc_length, row_norms
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -102,6 +105,9 @@ SKIN_SMOOTHING_MM = 0.05
 SKIN_SMOOTHING_FLOOR = 20.0
 
 
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+
 #: Largest Levenberg-Marquardt damping at which a short step counts as convergence
 #: (numerical): with more damping the step is short because it is damped.
 LM_CONVERGED_LAMBDA = 1e-2
@@ -156,11 +162,14 @@ class Skin:
         )
 
     @cached_property
-    def _profile_tables(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Raveled knots and heights (nb m), and the pieces' slopes (nb (m - 1)): built once."""
+    def _profile_tables(self) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
+        """Raveled (nb m) knots, heights, the pieces' slopes (last column unused) and each
+        slab's first entry: built once, as the depth is taken at every solver step."""
         kn, hk = self.slab_knots, self.slab_height
-        slopes = (hk[:, 1:] - hk[:, :-1]) / (kn[:, 1:] - kn[:, :-1])
-        return kn.ravel(), hk.ravel(), slopes.ravel()
+        slopes = np.zeros_like(kn)
+        slopes[:, :-1] = (hk[:, 1:] - hk[:, :-1]) / (kn[:, 1:] - kn[:, :-1])
+        first = np.arange(0, kn.size, kn.shape[1], dtype=np.intp)
+        return kn.ravel(), hk.ravel(), slopes.ravel(), first
 
     def depth(self, p: FloatArray, floor: float = 0.0) -> tuple[FloatArray, FloatArray]:
         """Depth inside the skin (mm) of points p (n, 3), and its gradient (n, 3).
@@ -173,29 +182,29 @@ class Skin:
         best = np.full(n, floor)
         grad = np.zeros((n, 3))
         if self.slab_origin.shape[0]:
-            knots, heights, slopes = self._profile_tables
+            knots, heights, slopes, first = self._profile_tables
+            nb, m = self.slab_knots.shape
             d = p[:, None, :] - self.slab_origin[None]
             a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
             a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
             # Piece of the profile, as an index into the raveled (nb, m) tables.
-            m = self.slab_knots.shape[1]
-            piece = np.arange(0, self.slab_knots.size, m)[None, :] + np.zeros(a.shape, np.intp)
+            piece = np.broadcast_to(first, a.shape)
             for j in range(1, m - 1):
-                piece += a > self.slab_knots[:, j]
-            slope = slopes[piece - piece // m]  # slopes is (nb, m - 1) raveled
+                piece = piece + (a > self.slab_knots[:, j])
+            slope = slopes[piece]
             h = heights[piece] + slope * (a - knots[piece])
             perp = d - a[..., None] * self.slab_x[None]
             rho = np.sqrt(np.einsum("nkj,nkj->nk", perp, perp))
             depth = h - rho
             k = np.argmax(depth, axis=1)
-            rows = np.arange(n)
-            dk = depth[rows, k]
+            at = np.arange(0, n * nb, nb) + k  # (row, k) in the raveled (n, nb) arrays
+            dk = depth.ravel()[at]
             hit = dk > best
             best = np.where(hit, dk, best)
-            within = (a_raw[rows, k] == a[rows, k])[:, None]  # no slope term on the caps
-            g = np.where(within, slope[rows, k, None] * self.slab_x[k], 0.0) - perp[
-                rows, k
-            ] / np.maximum(rho[rows, k], 1e-12)[:, None]
+            within = a_raw.ravel()[at] == a.ravel()[at]  # no slope term on the caps
+            g = np.where(within, slope.ravel()[at], 0.0)[:, None] * self.slab_x[k] - perp.reshape(
+                -1, 3
+            )[at] / np.maximum(rho.ravel()[at], 1e-12)[:, None]
             grad = np.where(hit[:, None], g, grad)
         if self.cyl_centre.shape[0]:
             d = p[:, None, :] - self.cyl_centre[None]
@@ -263,20 +272,24 @@ def _second_difference(n: int) -> FloatArray:
 
 
 @lru_cache(maxsize=64)
-def _bending_bands(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Diagonals 0, 1, 2 of D^T D for the 1-D second difference over the free nodes (N >= 4)."""
+def _bending_blocks(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Node blocks on diagonals 0, 1, 2 of D^T D for the second difference (N >= 4), 3x3 each."""
     d0 = np.full(n - 1, 6.0)
     d0[[0, -1]] = 5.0
-    return d0, np.full(n - 2, -4.0), np.full(n - 3, 1.0)
+    out = tuple(d[:, None, None] * _EYE3 for d in (d0, np.full(n - 2, -4.0), np.full(n - 3, 1.0)))
+    for block in out:
+        block.setflags(write=False)
+    return out[0], out[1], out[2]
 
 
 @lru_cache(maxsize=64)
-def _band_index(n: int) -> tuple[IntArray, IntArray, IntArray]:
+def _band_index(n: int) -> tuple[IntArray, IntArray]:
     """Where the node blocks' entries go in banded upper storage, ab[8 + i - j, j] = A[i, j].
 
     Blocks b0 (N - 1, 3, 3) on the node diagonal, b1 (N - 2, 3, 3) and b2
     (N - 3, 3, 3) one and two nodes above it, raveled and concatenated;
-    ``pick`` selects the entries on or above the diagonal.
+    ``pick`` selects the entries on or above the diagonal, ``target`` is
+    where each goes in the raveled (9, 3 (N - 1)) storage.
     """
     rows, cols = [], []
     for count, off in ((n - 1, 0), (n - 2, 1), (n - 3, 2)):
@@ -285,7 +298,8 @@ def _band_index(n: int) -> tuple[IntArray, IntArray, IntArray]:
         cols.append((3 * (k + off) + bj).ravel())
     i, j = np.concatenate(rows), np.concatenate(cols)
     pick = np.flatnonzero(j >= i)
-    return (8 + i[pick] - j[pick]).astype(np.intp), j[pick].astype(np.intp), pick.astype(np.intp)
+    target = (8 + i[pick] - j[pick]) * 3 * (n - 1) + j[pick]
+    return target.astype(np.intp), pick.astype(np.intp)
 
 
 @dataclass
@@ -324,39 +338,45 @@ class _Rod:
         self.perp_b = np.sqrt(2.0) * (np.eye(3) - np.outer(tb, tb))
 
     def nodes(self, z: FloatArray) -> FloatArray:
-        return np.vstack([self.p.start, z[:-1].reshape(-1, 3), self.p.end])
+        x = np.empty((self.n + 1, 3))
+        x[0], x[1:-1], x[-1] = self.p.start, z[:-1].reshape(-1, 3), self.p.end
+        return x
 
     def evaluate(self, z: FloatArray) -> _State:
         p, n = self.p, self.n
+        nb = 3 * (n + 1)
+        n_loops = p.loops.shape[0]
         ds = float(z[-1]) / n
         x = self.nodes(z)
-        w_b = float(np.sqrt(p.bending_n_mm2 / ds**3))
-        inner = x[:-2] - 2.0 * x[1:-1] + x[2:]
-        end_a = self.perp_a @ (x[1] - x[0])
-        end_b = self.perp_b @ (x[-2] - x[-1])
-        r_bend = w_b * np.concatenate([end_a, inner.ravel(), end_b])
-        seg = np.diff(x, axis=0)
+        w_b = math.sqrt(p.bending_n_mm2 / ds**3)
+        # Residuals written in place: bending, axial, loops, skin.
+        r = np.empty(nb + n + 3 * n_loops + n - 1)
+        r[0:3] = self.perp_a @ (x[1] - x[0])
+        r[3 : nb - 3] = (x[:-2] - 2.0 * x[1:-1] + x[2:]).ravel()
+        r[nb - 3 : nb] = self.perp_b @ (x[-2] - x[-1])
+        r[:nb] *= w_b
+        seg = x[1:] - x[:-1]
         seg_len = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        r_axial = self.w_axial * (seg_len - ds)
-        # Loops: nearest point of the polyline to each loop centre.
-        n_loops = p.loops.shape[0]
-        r_loop = np.zeros(3 * n_loops)
+        r[nb : nb + n] = self.w_axial * (seg_len - ds)
+        # Loops: nearest point of the polyline to each loop centre (all loops at once).
+        r_loop = r[nb + n : nb + n + 3 * n_loops]
+        r_loop[:] = 0.0
         loops: list[tuple[int, float, FloatArray]] = []
-        for j in range(n_loops):
-            c = p.loops[j]
-            u = np.clip(np.einsum("ij,ij->i", c - x[:-1], seg) / seg_len**2, 0.0, 1.0)
-            q = x[:-1] + u[:, None] * seg - c
-            dist2 = np.einsum("ij,ij->i", q, q)
-            i = int(np.argmin(dist2))
-            de = float(np.sqrt(dist2[i]))
-            if de > p.loop_play_mm:
-                e = q[i] / de
-                r_loop[3 * j : 3 * j + 3] = self.w_loop * (de - p.loop_play_mm) * e
-                ee = np.outer(e, e)
-                dr = self.w_loop * (ee + (de - p.loop_play_mm) / de * (np.eye(3) - ee))
-            else:
-                dr = np.zeros((3, 3))
-            loops.append((i, float(u[i]), dr))
+        if n_loops:
+            c = p.loops[:, None, :]
+            u = np.clip(np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len**2, 0.0, 1.0)
+            q = x[:-1] + u[..., None] * seg - c
+            dist2 = np.einsum("mij,mij->mi", q, q)
+            for j, i in enumerate(np.argmin(dist2, axis=1).tolist()):
+                de = math.sqrt(dist2[j, i])
+                if de > p.loop_play_mm:
+                    e = q[j, i] / de
+                    r_loop[3 * j : 3 * j + 3] = self.w_loop * (de - p.loop_play_mm) * e
+                    ee = e[:, None] * e[None, :]
+                    dr = self.w_loop * (ee + (de - p.loop_play_mm) / de * (_EYE3 - ee))
+                else:
+                    dr = np.zeros((3, 3))
+                loops.append((i, float(u[j, i]), dr))
         signed, sgrad = p.skin.depth(x[1:-1], -SKIN_SMOOTHING_FLOOR * SKIN_SMOOTHING_MM)
         # Softplus of the signed depth: the contact force sets in over about
         # SKIN_SMOOTHING_MM instead of at once, so the Gauss-Newton model sees the
@@ -364,8 +384,8 @@ class _Rod:
         t = signed / SKIN_SMOOTHING_MM
         depth = SKIN_SMOOTHING_MM * np.logaddexp(0.0, t)
         dgrad = (0.5 * (1.0 + np.tanh(0.5 * t)))[:, None] * sgrad
-        w_c = float(np.sqrt(p.skin_n_per_mm2 * ds))
-        r = np.concatenate([r_bend, r_axial, r_loop, w_c * depth])
+        w_c = math.sqrt(p.skin_n_per_mm2 * ds)
+        r[nb + n + 3 * n_loops :] = w_c * depth
         return _State(x, ds, w_b, r, seg / seg_len[:, None], loops, depth, dgrad, w_c)
 
     def _length_column(self, s: _State, length: float) -> FloatArray:
@@ -408,12 +428,11 @@ class _Rod:
         """J_nodes^T v for a vector v over the residual rows (N - 1, 3), without forming J."""
         n = self.n
         nb = 3 * (n + 1)
-        out = np.zeros((n - 1, 3))
+        pad = np.zeros((n + 1, 3))
+        pad[1:-1] = v[3 : nb - 3].reshape(n - 1, 3)  # inner node rows 1..N-1
+        out = s.w_b * (pad[:-2] - 2.0 * pad[1:-1] + pad[2:])
         out[0] += s.w_b * self.perp_a.T @ v[0:3]
         out[-1] += s.w_b * self.perp_b.T @ v[nb - 3 : nb]
-        vin = v[3 : nb - 3].reshape(n - 1, 3)  # inner node rows 1..N-1
-        pad = np.vstack([np.zeros((1, 3)), vin, np.zeros((1, 3))])
-        out += s.w_b * (pad[:-2] - 2.0 * pad[1:-1] + pad[2:])
         va = v[nb : nb + n, None] * (self.w_axial * s.unit)  # (N, 3), segment s: +node s+1, -node s
         out += va[:-1] - va[1:]
         r0 = nb + n
@@ -441,17 +460,13 @@ class _Rod:
         b = self._apply_jt(s, col)
         c = float(col @ col)
         # 3x3 blocks on node diagonals 0, 1, 2.
-        d0, d1, d2 = _bending_bands(n)
+        d0, d1, d2 = _bending_blocks(n)
         w2 = s.w_b**2
-        eye = np.eye(3)
-        b0 = (w2 * d0)[:, None, None] * eye
-        b1 = (w2 * d1)[:, None, None] * eye
-        b2 = (w2 * d2)[:, None, None] * eye
+        b0, b1, b2 = w2 * d0, w2 * d1, w2 * d2
         b0[0] += w2 * self.perp_a.T @ self.perp_a
         b0[-1] += w2 * self.perp_b.T @ self.perp_b
-        uu = self.w_axial**2 * np.einsum(
-            "si,sj->sij", s.unit, s.unit
-        )  # segment s joins nodes s, s+1
+        # Segment s joins nodes s, s+1.
+        uu = self.w_axial**2 * (s.unit[:, :, None] * s.unit[:, None, :])
         b0 += uu[1:] + uu[:-1]
         b1 -= uu[1:-1]
         for i, u, dr in s.loops:
@@ -463,11 +478,22 @@ class _Rod:
                         b0[na - 1] += wa * wb_ * m
                     elif nb_ == na + 1:
                         b1[na - 1] += wa * wb_ * m
-        b0 += s.w_c**2 * np.einsum("ki,kj->kij", s.dgrad, s.dgrad)
+        b0 += s.w_c**2 * (s.dgrad[:, :, None] * s.dgrad[:, None, :])
         ab = np.zeros((9, nf))
-        band_row, band_col, pick = _band_index(n)
-        ab[band_row, band_col] = np.concatenate([b0.ravel(), b1.ravel(), b2.ravel()])[pick]
+        target, pick = _band_index(n)
+        ab.ravel()[target] = np.concatenate([b0.ravel(), b1.ravel(), b2.ravel()])[pick]
         return grad, ab, b, c
+
+
+def _solve_banded_spd(ab: FloatArray, rhs: FloatArray) -> FloatArray:
+    """``solveh_banded(ab, rhs)`` (upper storage; ab is overwritten): the same LAPACK
+    pbsv, without scipy's argument checks, which cost as much as the solve here."""
+    _, y, info = dpbsv(ab, rhs, lower=0, overwrite_ab=1, overwrite_b=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal pbsv")
+    return np.asarray(y)
 
 
 def initial_nodes(
@@ -475,7 +501,7 @@ def initial_nodes(
 ) -> FloatArray:
     """N + 1 nodes equally spaced along a guide polyline (default: start, loops, end)."""
     g = guide if guide is not None else np.vstack([problem.start, problem.loops, problem.end])
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g, axis=0), axis=1))])
+    arc = np.concatenate([[0.0], np.cumsum(row_norms(g[1:] - g[:-1]))])
     s = np.linspace(0.0, arc[-1], n_segments + 1)
     return np.column_stack([np.interp(s, arc, g[:, k]) for k in range(3)])
 
@@ -501,7 +527,7 @@ def solve_rod(
     by the length, two banded Cholesky solves; no dense matrix.
     """
     x0 = initial_nodes(problem, n_segments) if start_nodes is None else start_nodes
-    length0 = float(np.sum(np.linalg.norm(np.diff(x0, axis=0), axis=1)))
+    length0 = arc_length(x0)
     rod = _Rod(problem, n_segments, length0)
     z = np.concatenate([x0[1:-1].ravel(), [length0]])
     state = rod.evaluate(z)
@@ -511,13 +537,16 @@ def solve_rod(
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is reported
         grad, ab, b, c = rod.normal_equations(state, float(z[-1]))
-        diag = ab[8].copy()
+        diag = np.maximum(ab[8], 1e-9)
+        rhs = np.column_stack([grad[:-1], b])
+        step = np.empty_like(z)
         while True:
             damped = ab.copy()
-            damped[8] += lam * np.maximum(diag, 1e-9)
-            y = solveh_banded(damped, np.column_stack([grad[:-1], b]), check_finite=False)
+            damped[8] += lam * diag
+            y = _solve_banded_spd(damped, rhs)
             dl = -(grad[-1] - b @ y[:, 0]) / (c * (1.0 + lam) - b @ y[:, 1])
-            step = np.concatenate([-y[:, 0] - y[:, 1] * dl, [dl]])
+            step[:-1] = -y[:, 0] - y[:, 1] * dl
+            step[-1] = dl
             trial = rod.evaluate(z + step)
             e_new = 0.5 * float(trial.r @ trial.r)
             if e_new <= energy or lam > 1e10:

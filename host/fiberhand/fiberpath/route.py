@@ -45,6 +45,8 @@ from fiberhand.fiberpath._common import (
     FloatArray,
     arc_length,
     line,
+    norm,
+    row_norms,
     unit,
 )
 from fiberhand.fiberpath.rod import (
@@ -181,7 +183,7 @@ def route_fiber_rod(
         ]
     )
 
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    arc = np.concatenate([[0.0], np.cumsum(row_norms(dense[1:] - dense[:-1]))])
     from_distal = np.arange(fiber.n_points) * fiber.spacing_mm
     samples = np.column_stack([np.interp(from_distal, arc, dense[:, k]) for k in range(3)])
     points = samples[::-1].copy()
@@ -352,9 +354,9 @@ def digit_skin(
     ]
     # Bone lengths (joint to joint; distal to the tip) and each locator's fraction along its bone.
     length = [
-        float(np.linalg.norm(origin[1] - origin[0])),
-        float(np.linalg.norm(origin[2] - origin[1])),
-        float(np.linalg.norm(pose.tips[d] - origin[2])),
+        norm(origin[1] - origin[0]),
+        norm(origin[2] - origin[1]),
+        norm(pose.tips[d] - origin[2]),
     ]
     at = [
         float((pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] - origin[s]) @ rot[s, :, 0])
@@ -423,7 +425,7 @@ def _base_slab(
     h0 = radius
     if entrance is not None:
         a_e = float((entrance - origin) @ rot[:, 0])
-        z_e = float(np.linalg.norm(entrance - origin - a_e * rot[:, 0]))
+        z_e = norm(entrance - origin - a_e * rot[:, 0])
         if a0 < a_e < a1:
             a0, h0 = a_e, min(radius, z_e)
     return origin, rot, (a0, a1), [a0, a1], [h0, radius]
