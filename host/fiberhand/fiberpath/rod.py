@@ -188,9 +188,9 @@ class Skin:
             a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
             a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
             # Piece of the profile, as an index into the raveled (nb, m) tables.
-            piece = np.broadcast_to(first, a.shape)
+            piece = first + np.zeros(a.shape, np.intp)
             for j in range(1, m - 1):
-                piece = piece + (a > self.slab_knots[:, j])
+                piece += a > self.slab_knots[:, j]
             slope = slopes[piece]
             h = heights[piece] + slope * (a - knots[piece])
             perp = d - a[..., None] * self.slab_x[None]
@@ -364,7 +364,8 @@ class _Rod:
         loops: list[tuple[int, float, FloatArray]] = []
         if n_loops:
             c = p.loops[:, None, :]
-            u = np.clip(np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len**2, 0.0, 1.0)
+            u = np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len**2
+            u = np.minimum(np.maximum(u, 0.0), 1.0)
             q = x[:-1] + u[..., None] * seg - c
             dist2 = np.einsum("mij,mij->mi", q, q)
             for j, i in enumerate(np.argmin(dist2, axis=1).tolist()):
@@ -425,25 +426,36 @@ class _Rod:
         return jm
 
     def _apply_jt(self, s: _State, v: FloatArray) -> FloatArray:
-        """J_nodes^T v for a vector v over the residual rows (N - 1, 3), without forming J."""
+        """J_nodes^T v for vectors v over the residual rows, without forming J.
+
+        v (rows,) -> (3 (N - 1),), or k vectors at once (k, rows) -> (k, 3 (N - 1)).
+        """
         n = self.n
         nb = 3 * (n + 1)
-        pad = np.zeros((n + 1, 3))
-        pad[1:-1] = v[3 : nb - 3].reshape(n - 1, 3)  # inner node rows 1..N-1
-        out = s.w_b * (pad[:-2] - 2.0 * pad[1:-1] + pad[2:])
-        out[0] += s.w_b * self.perp_a.T @ v[0:3]
-        out[-1] += s.w_b * self.perp_b.T @ v[nb - 3 : nb]
-        va = v[nb : nb + n, None] * (self.w_axial * s.unit)  # (N, 3), segment s: +node s+1, -node s
-        out += va[:-1] - va[1:]
+        vs = v.reshape(-1, v.shape[-1])
+        k = vs.shape[0]
+        pad = np.zeros((k, n + 1, 3))
+        pad[:, 1:-1] = vs[:, 3 : nb - 3].reshape(k, n - 1, 3)  # inner node rows 1..N-1
+        out = s.w_b * (pad[:, :-2] - 2.0 * pad[:, 1:-1] + pad[:, 2:])
+        # One matrix-vector product per vector: a matrix-matrix one sums in another order.
+        ta, tb = s.w_b * self.perp_a.T, s.w_b * self.perp_b.T
+        for o, vk in zip(out, vs, strict=True):
+            o[0] += ta @ vk[0:3]
+            o[-1] += tb @ vk[nb - 3 : nb]
+        # (k, N, 3), segment s: +node s+1, -node s
+        va = vs[:, nb : nb + n, None] * (self.w_axial * s.unit)
+        out += va[:, :-1] - va[:, 1:]
         r0 = nb + n
         for j, (i, u, dr) in enumerate(s.loops):
-            vl = dr.T @ v[r0 + 3 * j : r0 + 3 * j + 3]
-            for node, wgt in ((i, 1.0 - u), (i + 1, u)):
-                if 1 <= node <= n - 1:
-                    out[node - 1] += wgt * vl
+            drt = dr.T
+            for o, vk in zip(out, vs, strict=True):
+                vl = drt @ vk[r0 + 3 * j : r0 + 3 * j + 3]
+                for node, wgt in ((i, 1.0 - u), (i + 1, u)):
+                    if 1 <= node <= n - 1:
+                        o[node - 1] += wgt * vl
         r0 += 3 * len(s.loops)
-        out += (s.w_c * v[r0:])[:, None] * s.dgrad
-        return out.ravel()
+        out += (s.w_c * vs[:, r0:])[:, :, None] * s.dgrad
+        return out.reshape(v.shape[:-1] + (3 * (n - 1),))
 
     def normal_equations(
         self, s: _State, length: float
@@ -456,8 +468,8 @@ class _Rod:
         n = self.n
         nf = 3 * (n - 1)
         col = self._length_column(s, length)
-        grad = np.concatenate([self._apply_jt(s, s.r), [col @ s.r]])
-        b = self._apply_jt(s, col)
+        jt_r, b = self._apply_jt(s, np.stack([s.r, col]))
+        grad = np.append(jt_r, col @ s.r)
         c = float(col @ col)
         # 3x3 blocks on node diagonals 0, 1, 2.
         d0, d1, d2 = _bending_blocks(n)
