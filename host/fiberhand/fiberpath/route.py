@@ -30,7 +30,7 @@ and mechanics only; sensor error sources belong to the simulator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -174,16 +174,11 @@ def route_fiber_rod(
     before_tunnel = np.vstack(
         [line(distal, run_end), _rod_curve(rod, -axis, -tun.entrance_dir)[1:]]
     )
-    dense = np.vstack(
-        [
-            before_tunnel,
-            tun.inside,
-            tun.outlet
-            + np.outer(np.arange(0.0, fiber.length_mm + 1.0, DENSE_STEP_MM), tun.outlet_dir),
-        ]
-    )
-
-    arc = np.concatenate([[0.0], np.cumsum(row_norms(dense[1:] - dense[:-1]))])
+    tail, tail_steps = tun.tail(fiber.length_mm)
+    dense = np.vstack([before_tunnel, tail])
+    head = dense[: before_tunnel.shape[0] + 1]  # up to the tunnel's first dense point
+    steps = np.concatenate([row_norms(head[1:] - head[:-1]), tail_steps])
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
     from_distal = np.arange(fiber.n_points) * fiber.spacing_mm
     samples = np.column_stack([np.interp(from_distal, arc, dense[:, k]) for k in range(3)])
     points = samples[::-1].copy()
@@ -205,6 +200,19 @@ class _TunnelPath:
     outlet_dir: FloatArray  # unit, pointing out of the outlet
     inside: FloatArray  # dense points from the entrance (excluded) to the outlet (excluded)
     inside_arc_mm: float  # dense arc length from the entrance to the outlet
+    _tails: dict[float, tuple[FloatArray, FloatArray]] = field(default_factory=dict, compare=False)
+
+    def tail(self, fiber_length_mm: float) -> tuple[FloatArray, FloatArray]:
+        """Dense points from the entrance (excluded) through the tunnel and a straight run of
+        ``fiber_length_mm`` past the outlet, and their step lengths: the same for every pose,
+        so built once (the lengths cost more than the rest of the resampling)."""
+        hit = self._tails.get(fiber_length_mm)
+        if hit is None:
+            run = np.arange(0.0, fiber_length_mm + 1.0, DENSE_STEP_MM)
+            points = np.vstack([self.inside, self.outlet + np.outer(run, self.outlet_dir)])
+            hit = (points, row_norms(points[1:] - points[:-1]))
+            self._tails[fiber_length_mm] = hit
+        return hit
 
 
 _TUNNEL_CACHE: dict[bytes, _TunnelPath] = {}
@@ -277,7 +285,9 @@ def _rod_curve(rod: RodSolution, start_dir: FloatArray, end_dir: FloatArray) -> 
     i = np.minimum(np.searchsorted(x, xs, side="right") - 1, n - 1)
     u = (xs - x[i])[:, None]
     u2 = u * u
-    return np.asarray(c0[i] + c1[i] * u + c2[i] * u2 + c3[i] * (u2 * u))
+    # np.take: several times faster than fancy indexing for gathering rows.
+    c0, c1, c2, c3 = (np.take(c, i, axis=0) for c in (c0, c1, c2, c3))
+    return np.asarray(c0 + c1 * u + c2 * u2 + c3 * (u2 * u))
 
 
 def rod_problem(
