@@ -188,8 +188,11 @@ class Skin:
             a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
             a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
             # Piece of the profile, as an index into the raveled (nb, m) tables.
-            piece = first + np.zeros(a.shape, np.intp)
-            for j in range(1, m - 1):
+            if m > 2:
+                piece = first + (a > self.slab_knots[:, 1])
+            else:
+                piece = np.tile(first, (n, 1))
+            for j in range(2, m - 1):
                 piece += a > self.slab_knots[:, j]
             slope = slopes[piece]
             h = heights[piece] + slope * (a - knots[piece])
@@ -371,10 +374,17 @@ class _Rod:
             for j, i in enumerate(np.argmin(dist2, axis=1).tolist()):
                 de = math.sqrt(dist2[j, i])
                 if de > p.loop_play_mm:
-                    e = q[j, i] / de
-                    r_loop[3 * j : 3 * j + 3] = self.w_loop * (de - p.loop_play_mm) * e
-                    ee = e[:, None] * e[None, :]
-                    dr = self.w_loop * (ee + (de - p.loop_play_mm) / de * (_EYE3 - ee))
+                    # 3-vectors in Python floats: the same IEEE operations as numpy's
+                    # elementwise ones, without their per-call cost.
+                    e = [v / de for v in q[j, i].tolist()]
+                    f = self.w_loop * (de - p.loop_play_mm)
+                    r_loop[3 * j : 3 * j + 3] = [f * v for v in e]
+                    g = (de - p.loop_play_mm) / de
+                    # w (e e^T + g (I - e e^T))
+                    w, eye = self.w_loop, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                    ee = [ea * eb for ea in e for eb in e]
+                    dr = np.array([w * (v + g * (d - v)) for v, d in zip(ee, eye, strict=True)])
+                    dr = dr.reshape(3, 3)
                 else:
                     dr = np.zeros((3, 3))
                 loops.append((i, float(u[j, i]), dr))
@@ -559,7 +569,8 @@ def solve_rod(
             dl = -(grad[-1] - b @ y[:, 0]) / (c * (1.0 + lam) - b @ y[:, 1])
             step[:-1] = -y[:, 0] - y[:, 1] * dl
             step[-1] = dl
-            trial = rod.evaluate(z + step)
+            z_trial = z + step
+            trial = rod.evaluate(z_trial)
             e_new = 0.5 * float(trial.r @ trial.r)
             if e_new <= energy or lam > 1e10:
                 break
@@ -569,7 +580,7 @@ def solve_rod(
             small = lam <= LM_CONVERGED_LAMBDA and (
                 float(np.max(np.abs(step))) < tol_mm or energy - e_new < tol_energy * energy
             )
-            z, state, energy = z + step, trial, e_new
+            z, state, energy = z_trial, trial, e_new
             lam = max(lam / 10.0, 1e-9)
             if small:
                 converged = True
@@ -592,13 +603,16 @@ def displaced_loops(problem: RodProblem, nodes: FloatArray) -> FloatArray:
     seg = np.diff(x, axis=0)
     seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-24)
     out = np.array(problem.loops, dtype=np.float64, copy=True)
-    for j, c in enumerate(problem.loops):
-        u = np.clip(np.einsum("ij,ij->i", c - x[:-1], seg) / seg_len2, 0.0, 1.0)
-        near = x[:-1] + u[:, None] * seg
-        dist = np.linalg.norm(near - c, axis=1)
-        i = int(np.argmin(dist))
-        if dist[i] > problem.loop_play_mm:
-            out[j] = c + (dist[i] - problem.loop_play_mm) / dist[i] * (near[i] - c)
+    if not out.shape[0]:
+        return out
+    c = out[:, None, :]  # all loops at once (m, N, .)
+    u = np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len2
+    near = x[:-1] + np.minimum(np.maximum(u, 0.0), 1.0)[..., None] * seg
+    dist = np.sqrt(np.add.reduce((near - c) * (near - c), axis=2))
+    for j, i in enumerate(np.argmin(dist, axis=1).tolist()):
+        if dist[j, i] > problem.loop_play_mm:
+            stretch = (dist[j, i] - problem.loop_play_mm) / dist[j, i]
+            out[j] = out[j] + stretch * (near[j, i] - out[j])
     return out
 
 
