@@ -56,6 +56,14 @@ def row_norms(v: FloatArray) -> FloatArray:
     return np.asarray(np.sqrt(np.add.reduce(v * v, axis=1)))
 
 
+def linspace(start: float, stop: float, num: int) -> FloatArray:
+    """np.linspace(start, stop, num) for float ends and num >= 2: its arithmetic, not its checks."""
+    y = np.arange(num, dtype=np.float64) * ((stop - start) / (num - 1))
+    y += start
+    y[-1] = stop
+    return y
+
+
 def arc_length(points: FloatArray) -> float:
     return float(np.sum(row_norms(points[1:] - points[:-1])))
 
@@ -66,4 +74,4 @@ def unit(v: FloatArray) -> FloatArray:
 
 def line(a: FloatArray, b: FloatArray) -> FloatArray:
     n = max(int(np.ceil(norm(b - a) / DENSE_STEP_MM)), 1)
-    return np.asarray(a + np.outer(np.linspace(0.0, 1.0, n + 1), b - a))
+    return np.asarray(a + np.outer(linspace(0.0, 1.0, n + 1), b - a))

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dpbsv
 from scipy.optimize import minimize
 
-from fiberhand.fiberpath._common import arc_length, row_norms
+from fiberhand.fiberpath._common import arc_length, linspace, row_norms
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -447,22 +447,17 @@ class _Rod:
         pad = np.zeros((k, n + 1, 3))
         pad[:, 1:-1] = vs[:, 3 : nb - 3].reshape(k, n - 1, 3)  # inner node rows 1..N-1
         out = s.w_b * (pad[:, :-2] - 2.0 * pad[:, 1:-1] + pad[:, 2:])
-        # One matrix-vector product per vector: a matrix-matrix one sums in another order.
-        ta, tb = s.w_b * self.perp_a.T, s.w_b * self.perp_b.T
-        for o, vk in zip(out, vs, strict=True):
-            o[0] += ta @ vk[0:3]
-            o[-1] += tb @ vk[nb - 3 : nb]
+        out[:, 0] += vs[:, 0:3] @ (s.w_b * self.perp_a)
+        out[:, -1] += vs[:, nb - 3 : nb] @ (s.w_b * self.perp_b)
         # (k, N, 3), segment s: +node s+1, -node s
         va = vs[:, nb : nb + n, None] * (self.w_axial * s.unit)
         out += va[:, :-1] - va[:, 1:]
         r0 = nb + n
         for j, (i, u, dr) in enumerate(s.loops):
-            drt = dr.T
-            for o, vk in zip(out, vs, strict=True):
-                vl = drt @ vk[r0 + 3 * j : r0 + 3 * j + 3]
-                for node, wgt in ((i, 1.0 - u), (i + 1, u)):
-                    if 1 <= node <= n - 1:
-                        o[node - 1] += wgt * vl
+            vl = vs[:, r0 + 3 * j : r0 + 3 * j + 3] @ dr  # (k, 3): dr^T v for each vector
+            for node, wgt in ((i, 1.0 - u), (i + 1, u)):
+                if 1 <= node <= n - 1:
+                    out[:, node - 1] += wgt * vl
         r0 += 3 * len(s.loops)
         out += (s.w_c * vs[:, r0:])[:, :, None] * s.dgrad
         return out.reshape(v.shape[:-1] + (3 * (n - 1),))
@@ -509,7 +504,10 @@ class _Rod:
 
 def _solve_banded_spd(ab: FloatArray, rhs: FloatArray) -> FloatArray:
     """``solveh_banded(ab, rhs)`` (upper storage; ab is overwritten): the same LAPACK
-    pbsv, without scipy's argument checks, which cost as much as the solve here."""
+    pbsv, without scipy's argument checks, which cost as much as the solve here.
+
+    Pass Fortran-ordered arrays: f2py copies any other into that order first.
+    """
     _, y, info = dpbsv(ab, rhs, lower=0, overwrite_ab=1, overwrite_b=0)
     if info > 0:
         raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
@@ -524,7 +522,7 @@ def initial_nodes(
     """N + 1 nodes equally spaced along a guide polyline (default: start, loops, end)."""
     g = guide if guide is not None else np.vstack([problem.start, problem.loops, problem.end])
     arc = np.concatenate([[0.0], np.cumsum(row_norms(g[1:] - g[:-1]))])
-    s = np.linspace(0.0, arc[-1], n_segments + 1)
+    s = linspace(0.0, float(arc[-1]), n_segments + 1)
     return np.column_stack([np.interp(s, arc, g[:, k]) for k in range(3)])
 
 
@@ -560,10 +558,10 @@ def solve_rod(
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is reported
         grad, ab, b, c = rod.normal_equations(state, float(z[-1]))
         diag = np.maximum(ab[8], 1e-9)
-        rhs = np.column_stack([grad[:-1], b])
+        rhs = np.asfortranarray(np.column_stack([grad[:-1], b]))
         step = np.empty_like(z)
         while True:
-            damped = ab.copy()
+            damped = np.array(ab, order="F")
             damped[8] += lam * diag
             y = _solve_banded_spd(damped, rhs)
             dl = -(grad[-1] - b @ y[:, 0]) / (c * (1.0 + lam) - b @ y[:, 1])

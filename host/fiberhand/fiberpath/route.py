@@ -45,6 +45,7 @@ from fiberhand.fiberpath._common import (
     FloatArray,
     arc_length,
     line,
+    linspace,
     norm,
     row_norms,
     unit,
@@ -244,7 +245,7 @@ def _tunnel_path(tunnel: TunnelSpec) -> _TunnelPath:
 
 def _moved_ends(nodes: FloatArray, problem: RodProblem) -> FloatArray:
     """A previous rod's nodes with its end displacements blended linearly onto the new clamps."""
-    w = np.linspace(1.0, 0.0, nodes.shape[0])[:, None]
+    w = linspace(1.0, 0.0, nodes.shape[0])[:, None]
     moved = nodes + w * (problem.start - nodes[0]) + (1.0 - w) * (problem.end - nodes[-1])
     return np.asarray(moved)
 
@@ -259,7 +260,7 @@ def _rod_curve(rod: RodSolution, start_dir: FloatArray, end_dir: FloatArray) -> 
     """
     y = rod.nodes
     n = y.shape[0] - 1
-    x = np.linspace(0.0, rod.length_mm, n + 1)
+    x = linspace(0.0, rod.length_mm, n + 1)
     dx = np.diff(x)
     dxr = dx[:, None]
     slope = np.diff(y, axis=0) / dxr
@@ -280,7 +281,7 @@ def _rod_curve(rod: RodSolution, start_dir: FloatArray, end_dir: FloatArray) -> 
     t = (tangent[:-1] + tangent[1:] - 2 * slope) / dxr
     c3, c2, c1, c0 = t / dxr, (slope - tangent[:-1]) / dxr - t, tangent[:-1], y[:-1]
     n_dense = max(int(np.ceil(rod.length_mm / DENSE_STEP_MM)), 2)
-    xs = np.linspace(0.0, rod.length_mm, n_dense + 1)
+    xs = linspace(0.0, rod.length_mm, n_dense + 1)
     # PPoly's interval: x[i] <= xs < x[i + 1], the last one closed on the right.
     i = np.minimum(np.searchsorted(x, xs, side="right") - 1, n - 1)
     u = (xs - x[i])[:, None]
