@@ -171,6 +171,32 @@ class Skin:
         first = np.arange(0, kn.size, kn.shape[1], dtype=np.intp)
         return kn.ravel(), hk.ravel(), slopes.ravel(), first
 
+    def _slab_depths(self, p: FloatArray) -> tuple[FloatArray, ...]:
+        """Each point's depth in each slab (n, nb), and what its gradient needs."""
+        knots, heights, slopes, first = self._profile_tables
+        m = self.slab_knots.shape[1]
+        d = p[:, None, :] - self.slab_origin[None]
+        a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
+        a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
+        # Piece of the profile, as an index into the raveled (nb, m) tables.
+        if m > 2:
+            piece = first + (a > self.slab_knots[:, 1])
+        else:
+            piece = np.tile(first, (p.shape[0], 1))
+        for j in range(2, m - 1):
+            piece += a > self.slab_knots[:, j]
+        slope = slopes[piece]
+        h = heights[piece] + slope * (a - knots[piece])
+        perp = d - a[..., None] * self.slab_x[None]
+        rho = np.sqrt(np.einsum("nkj,nkj->nk", perp, perp))
+        return h - rho, a_raw, a, slope, perp, rho
+
+    def max_depth(self, p: FloatArray) -> float:
+        """``depth(p)[0].max()``: the largest depth of points p (n, 3), 0 outside; no gradient."""
+        if self.cyl_centre.shape[0] or not self.slab_origin.shape[0]:
+            return float(self.depth(p)[0].max())
+        return max(0.0, float(self._slab_depths(p)[0].max()))
+
     def depth(self, p: FloatArray, floor: float = 0.0) -> tuple[FloatArray, FloatArray]:
         """Depth inside the skin (mm) of points p (n, 3), and its gradient (n, 3).
 
@@ -182,23 +208,8 @@ class Skin:
         best = np.full(n, floor)
         grad = np.zeros((n, 3))
         if self.slab_origin.shape[0]:
-            knots, heights, slopes, first = self._profile_tables
-            nb, m = self.slab_knots.shape
-            d = p[:, None, :] - self.slab_origin[None]
-            a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
-            a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
-            # Piece of the profile, as an index into the raveled (nb, m) tables.
-            if m > 2:
-                piece = first + (a > self.slab_knots[:, 1])
-            else:
-                piece = np.tile(first, (n, 1))
-            for j in range(2, m - 1):
-                piece += a > self.slab_knots[:, j]
-            slope = slopes[piece]
-            h = heights[piece] + slope * (a - knots[piece])
-            perp = d - a[..., None] * self.slab_x[None]
-            rho = np.sqrt(np.einsum("nkj,nkj->nk", perp, perp))
-            depth = h - rho
+            depth, a_raw, a, slope, perp, rho = self._slab_depths(p)
+            nb = depth.shape[1]
             k = np.argmax(depth, axis=1)
             at = np.arange(0, n * nb, nb) + k  # (row, k) in the raveled (n, nb) arrays
             dk = depth.ravel()[at]
@@ -339,6 +350,9 @@ class _Rod:
         ta, tb = problem.start_dir, problem.end_dir
         self.perp_a = np.sqrt(2.0) * (np.eye(3) - np.outer(ta, ta))
         self.perp_b = np.sqrt(2.0) * (np.eye(3) - np.outer(tb, tb))
+        # The clamps' blocks of J^T J, up to the bending weight.
+        self.perp_aa = self.perp_a.T @ self.perp_a
+        self.perp_bb = self.perp_b.T @ self.perp_b
 
     def nodes(self, z: FloatArray) -> FloatArray:
         x = np.empty((self.n + 1, 3))
@@ -480,8 +494,8 @@ class _Rod:
         d0, d1, d2 = _bending_blocks(n)
         w2 = s.w_b**2
         b0, b1, b2 = w2 * d0, w2 * d1, w2 * d2
-        b0[0] += w2 * self.perp_a.T @ self.perp_a
-        b0[-1] += w2 * self.perp_b.T @ self.perp_b
+        b0[0] += w2 * self.perp_aa
+        b0[-1] += w2 * self.perp_bb
         # Segment s joins nodes s, s+1.
         uu = self.w_axial**2 * (s.unit[:, :, None] * s.unit[:, None, :])
         b0 += uu[1:] + uu[:-1]
@@ -523,7 +537,10 @@ def initial_nodes(
     g = guide if guide is not None else np.vstack([problem.start, problem.loops, problem.end])
     arc = np.concatenate([[0.0], np.cumsum(row_norms(g[1:] - g[:-1]))])
     s = linspace(0.0, float(arc[-1]), n_segments + 1)
-    return np.column_stack([np.interp(s, arc, g[:, k]) for k in range(3)])
+    out = np.empty((n_segments + 1, 3))
+    for k in range(3):
+        out[:, k] = np.interp(s, arc, g[:, k])
+    return out
 
 
 def solve_rod(

@@ -164,7 +164,7 @@ def route_fiber_rod(
         # starts inside the skin (one the bones moved onto could otherwise be pushed out on
         # the wrong side of the skin's slab pieces and settle there).
         warm = initial_nodes(problem, n_seg, _moved_ends(previous.rod_nodes_mm, problem))
-        if problem.skin.depth(warm)[0].max() <= WARM_DEPTH_MM:
+        if problem.skin.max_depth(warm) <= WARM_DEPTH_MM:
             start_nodes = warm
     rod = None if start_nodes is None else solve_rod(problem, n_seg, start_nodes)
     if rod is None or not rod.converged:
@@ -181,8 +181,9 @@ def route_fiber_rod(
     steps = np.concatenate([row_norms(head[1:] - head[:-1]), tail_steps])
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     from_distal = np.arange(fiber.n_points) * fiber.spacing_mm
-    samples = np.column_stack([np.interp(from_distal, arc, dense[:, k]) for k in range(3)])
-    points = samples[::-1].copy()
+    points = np.empty((fiber.n_points, 3))
+    for k in range(3):  # index 0 is proximal
+        points[:, k] = np.interp(from_distal, arc, dense[:, k])[::-1]
     # Arc position of the outlet from the distal grating, then in index units.
     outlet_arc = arc[before_tunnel.shape[0] - 1] + tun.inside_arc_mm
     tunnel_start = (fiber.length_mm - outlet_arc) / fiber.spacing_mm
@@ -359,20 +360,17 @@ def digit_skin(
     roles = ["distal", "intermediate"] + ([] if digit == "thumb" else ["proximal"])
     seg_of_role = [2, 1, 0]
     origin, rot = pose.segment_origin[d], pose.segment_rotation[d]
-    heights = [
-        float((pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] - origin[s]) @ rot[s, :, 2])
-        for r, s in zip(roles, seg_of_role, strict=False)
-    ]
+    # Each locator relative to its bone: its height (dorsal z) and its position along x.
+    segs = seg_of_role[: len(roles)]
+    rel = pose.locators[[LOCATOR_INDEX[f"{digit}_{r}"] for r in roles]] - origin[segs]
+    heights = np.einsum("ij,ij->i", rel, rot[segs, :, 2]).tolist()
     # Bone lengths (joint to joint; distal to the tip) and each locator's fraction along its bone.
     length = [
         norm(origin[1] - origin[0]),
         norm(origin[2] - origin[1]),
         norm(pose.tips[d] - origin[2]),
     ]
-    at = [
-        float((pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] - origin[s]) @ rot[s, :, 0])
-        for r, s in zip(roles, seg_of_role, strict=False)
-    ]
+    at = np.einsum("ij,ij->i", rel, rot[segs, :, 0]).tolist()
     if run_end is not None:
         at[0] = min(at[0], float((run_end - origin[2]) @ rot[2, :, 0]))
     if digit == "thumb":
