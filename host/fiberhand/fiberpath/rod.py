@@ -469,9 +469,10 @@ class _Rod:
         r0 = nb + n
         for j, (i, u, dr) in enumerate(s.loops):
             vl = vs[:, r0 + 3 * j : r0 + 3 * j + 3] @ dr  # (k, 3): dr^T v for each vector
-            for node, wgt in ((i, 1.0 - u), (i + 1, u)):
-                if 1 <= node <= n - 1:
-                    out[:, node - 1] += wgt * vl
+            lo, hi = max(i, 1), min(i + 1, n - 1)  # the segment's free end nodes
+            if lo <= hi:
+                wgt = np.array([1.0 - u, u])[lo - i : hi - i + 1]
+                out[:, lo - 1 : hi] += wgt[:, None] * vl[:, None, :]
         r0 += 3 * len(s.loops)
         out += (s.w_c * vs[:, r0:])[:, :, None] * s.dgrad
         return out.reshape(v.shape[:-1] + (3 * (n - 1),))
@@ -502,13 +503,12 @@ class _Rod:
         b1 -= uu[1:-1]
         for i, u, dr in s.loops:
             m = dr.T @ dr
-            nodes = [(node, wgt) for node, wgt in ((i, 1.0 - u), (i + 1, u)) if 1 <= node <= n - 1]
-            for na, wa in nodes:
-                for nb_, wb_ in nodes:
-                    if na == nb_:
-                        b0[na - 1] += wa * wb_ * m
-                    elif nb_ == na + 1:
-                        b1[na - 1] += wa * wb_ * m
+            lo, hi = max(i, 1), min(i + 1, n - 1)  # the segment's free end nodes
+            if lo <= hi:
+                wgt = np.array([1.0 - u, u])[lo - i : hi - i + 1]
+                b0[lo - 1 : hi] += (wgt * wgt)[:, None, None] * m
+                if lo < hi:
+                    b1[lo - 1] += (wgt[0] * wgt[1]) * m
         b0 += s.w_c**2 * (s.dgrad[:, :, None] * s.dgrad[:, None, :])
         ab = np.zeros((9, nf))
         target, pick = _band_index(n)
