@@ -575,13 +575,15 @@ def solve_rod(
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is reported
         grad, ab, b, c = rod.normal_equations(state, float(z[-1]))
         diag = np.maximum(ab[8], 1e-9)
-        rhs = np.asfortranarray(np.column_stack([grad[:-1], b]))
+        rhs = np.empty((b.size, 2), order="F")
+        rhs[:, 0], rhs[:, 1] = grad[:-1], b
         step = np.empty_like(z)
         while True:
             damped = np.array(ab, order="F")
             damped[8] += lam * diag
             y = _solve_banded_spd(damped, rhs)
-            dl = -(grad[-1] - b @ y[:, 0]) / (c * (1.0 + lam) - b @ y[:, 1])
+            by = b @ y
+            dl = -(grad[-1] - by[0]) / (c * (1.0 + lam) - by[1])
             step[:-1] = -y[:, 0] - y[:, 1] * dl
             step[-1] = dl
             z_trial = z + step
