@@ -71,6 +71,7 @@ SILICA_E_MPA = 72_000.0
 FIBER_DIAMETER_MM = 0.125
 
 
+@lru_cache(maxsize=1)
 def tube_bending_stiffness_n_mm2() -> float:
     """EI of the tube plus the loose fiber inside it (N mm^2): about 65."""
     tube = np.pi / 64.0 * (TUBE_OD_MM**4 - TUBE_ID_MM**4) * NITINOL_E_MPA
@@ -78,6 +79,7 @@ def tube_bending_stiffness_n_mm2() -> float:
     return float(tube + fiber)
 
 
+@lru_cache(maxsize=1)
 def tube_axial_stiffness_n() -> float:
     """EA of the tube (N): about 4100; the rod is practically inextensible."""
     return float(np.pi / 4.0 * (TUBE_OD_MM**2 - TUBE_ID_MM**2) * NITINOL_E_MPA)
@@ -348,8 +350,8 @@ class _Rod:
         self.w_axial = float(np.sqrt(problem.axial_n / (length0 / n_segments)))
         self.w_loop = float(np.sqrt(problem.loop_n_per_mm))
         ta, tb = problem.start_dir, problem.end_dir
-        self.perp_a = np.sqrt(2.0) * (np.eye(3) - np.outer(ta, ta))
-        self.perp_b = np.sqrt(2.0) * (np.eye(3) - np.outer(tb, tb))
+        self.perp_a = np.sqrt(2.0) * (_EYE3 - ta[:, None] * ta[None, :])
+        self.perp_b = np.sqrt(2.0) * (_EYE3 - tb[:, None] * tb[None, :])
         # The clamps' blocks of J^T J, up to the bending weight.
         self.perp_aa = self.perp_a.T @ self.perp_a
         self.perp_bb = self.perp_b.T @ self.perp_b

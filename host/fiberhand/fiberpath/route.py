@@ -172,12 +172,11 @@ def route_fiber_rod(
         # glitch in a recorded motion jumps a joint 35 deg in one frame).
         guide = spline_guide(pose, digit, problem)
         rod = solve_rod(problem, n_seg, initial_nodes(problem, n_seg, guide))
-    before_tunnel = np.vstack(
-        [line(distal, run_end), _rod_curve(rod, -axis, -tun.entrance_dir)[1:]]
-    )
+    run, curve = line(distal, run_end), _rod_curve(rod, -axis, -tun.entrance_dir)[1:]
     tail, tail_steps = tun.tail(fiber.length_mm)
-    dense = np.vstack([before_tunnel, tail])
-    head = dense[: before_tunnel.shape[0] + 1]  # up to the tunnel's first dense point
+    dense = np.vstack([run, curve, tail])
+    n_before = run.shape[0] + curve.shape[0]  # dense points before the tunnel
+    head = dense[: n_before + 1]  # up to the tunnel's first dense point
     steps = np.concatenate([row_norms(head[1:] - head[:-1]), tail_steps])
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     from_distal = np.arange(fiber.n_points) * fiber.spacing_mm
@@ -185,7 +184,7 @@ def route_fiber_rod(
     for k in range(3):  # index 0 is proximal
         points[:, k] = np.interp(from_distal, arc, dense[:, k])[::-1]
     # Arc position of the outlet from the distal grating, then in index units.
-    outlet_arc = arc[before_tunnel.shape[0] - 1] + tun.inside_arc_mm
+    outlet_arc = arc[n_before - 1] + tun.inside_arc_mm
     tunnel_start = (fiber.length_mm - outlet_arc) / fiber.spacing_mm
     roles = LOOP_ROLES[digit == "thumb"]
     loops = dict(zip(roles, displaced_loops(problem, rod.nodes), strict=True))
