@@ -207,21 +207,22 @@ class Skin:
         with a zero gradient.
         """
         n = p.shape[0]
-        best = np.full(n, floor)
-        grad = np.zeros((n, 3))
         if self.slab_origin.shape[0]:
             depth, a_raw, a, slope, perp, rho = self._slab_depths(p)
             nb = depth.shape[1]
             k = np.argmax(depth, axis=1)
             at = np.arange(0, n * nb, nb) + k  # (row, k) in the raveled (n, nb) arrays
             dk = depth.ravel()[at]
-            hit = dk > best
-            best = np.where(hit, dk, best)
-            within = a_raw.ravel()[at] == a.ravel()[at]  # no slope term on the caps
-            g = np.where(within, slope.ravel()[at], 0.0)[:, None] * self.slab_x[k] - perp.reshape(
-                -1, 3
-            )[at] / np.maximum(rho.ravel()[at], 1e-12)[:, None]
-            grad = np.where(hit[:, None], g, grad)
+            hit = dk > floor
+            best = np.where(hit, dk, floor)
+            slope = np.where(a_raw == a, slope, 0.0)  # no slope term on the caps
+            g = slope.ravel()[at][:, None] * self.slab_x[k] - perp.reshape(-1, 3)[at] / np.maximum(
+                rho.ravel()[at], 1e-12
+            )[:, None]
+            grad = np.where(hit[:, None], g, 0.0)
+        else:
+            best = np.full(n, floor)
+            grad = np.zeros((n, 3))
         if self.cyl_centre.shape[0]:
             d = p[:, None, :] - self.cyl_centre[None]
             along = np.einsum("nkj,kj->nk", d, self.cyl_axis)
