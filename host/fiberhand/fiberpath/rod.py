@@ -416,14 +416,15 @@ class _Rod:
         r[nb + n + 3 * n_loops :] = w_c * depth
         return _State(x, ds, w_b, r, seg / seg_len[:, None], loops, depth, dgrad, w_c)
 
-    def _length_column(self, s: _State, length: float) -> FloatArray:
-        """d r / d length."""
+    def _length_column(self, s: _State, length: float, out: FloatArray | None = None) -> FloatArray:
+        """d r / d length (into ``out`` when given)."""
         n = self.n
         nb = 3 * (n + 1)
-        col = np.zeros(s.r.size)
+        r0 = nb + n + 3 * self.p.loops.shape[0]
+        col = np.empty(s.r.size) if out is None else out
         col[:nb] = -1.5 / length * s.r[:nb]
         col[nb : nb + n] = -self.w_axial / n
-        r0 = nb + n + 3 * self.p.loops.shape[0]
+        col[nb + n : r0] = 0.0
         col[r0:] = 0.5 * s.r[r0:] / length
         return col
 
@@ -490,8 +491,10 @@ class _Rod:
         """
         n = self.n
         nf = 3 * (n - 1)
-        col = self._length_column(s, length)
-        jt_r, b = self._apply_jt(s, np.stack([s.r, col]))
+        v = np.empty((2, s.r.size))  # r and the length column, through J^T together
+        v[0] = s.r
+        col = self._length_column(s, length, out=v[1])
+        jt_r, b = self._apply_jt(s, v)
         grad = np.append(jt_r, col @ s.r)
         c = float(col @ col)
         # 3x3 blocks on node diagonals 0, 1, 2.
