@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgtsv
 
 FloatArray = NDArray[np.float64]
 
@@ -62,6 +63,46 @@ def linspace(start: float, stop: float, num: int) -> FloatArray:
     y += start
     y[-1] = stop
     return y
+
+
+def clamped_cubic(
+    x: FloatArray, y: FloatArray, start_dir: FloatArray, end_dir: FloatArray, xs: FloatArray
+) -> FloatArray:
+    """``CubicSpline(x, y, bc_type=((1, start_dir), (1, end_dir)))(xs)``: y (n, 3), xs within x.
+
+    scipy's arithmetic step for step (so the same values), without its input
+    checks and PPoly object, which cost more than the spline itself at the
+    routes' sizes.
+    """
+    n = y.shape[0] - 1
+    dx = x[1:] - x[:-1]
+    if not np.all(dx > 0.0):
+        raise ValueError("clamped_cubic: x must be strictly increasing")
+    dxr = dx[:, None]
+    slope = (y[1:] - y[:-1]) / dxr
+    # The tridiagonal system for the knot tangents (first derivative given at both ends).
+    diag = np.ones(n + 1)
+    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
+    upper = np.zeros(n)
+    upper[1:] = dx[:-1]
+    lower = np.zeros(n)
+    lower[:-1] = dx[1:]
+    rhs = np.empty((n + 1, 3))
+    rhs[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    rhs[0], rhs[-1] = start_dir, end_dir
+    *_, tangent, info = dgtsv(lower, diag, upper, rhs, 1, 1, 1, 1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"clamped_cubic: tridiagonal solve failed (info {info})")
+    # Hermite coefficients per interval, highest power first (CubicHermiteSpline).
+    t = (tangent[:-1] + tangent[1:] - 2 * slope) / dxr
+    c3, c2, c1, c0 = t / dxr, (slope - tangent[:-1]) / dxr - t, tangent[:-1], y[:-1]
+    # PPoly's interval: x[i] <= xs < x[i + 1], the last one closed on the right.
+    i = np.minimum(np.searchsorted(x, xs, side="right") - 1, n - 1)
+    u = (xs - x[i])[:, None]
+    u2 = u * u
+    # np.take: several times faster than fancy indexing for gathering rows.
+    c0, c1, c2, c3 = (np.take(c, i, axis=0) for c in (c0, c1, c2, c3))
+    return np.asarray(c0 + c1 * u + c2 * u2 + c3 * (u2 * u))
 
 
 def arc_length(points: FloatArray) -> float:

@@ -35,7 +35,6 @@ from typing import Literal
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.linalg.lapack import dgtsv
 from scipy.spatial.transform import Rotation
 
 from fiberhand.fiberpath._common import (
@@ -44,6 +43,7 @@ from fiberhand.fiberpath._common import (
     FiberRoute,
     FloatArray,
     arc_length,
+    clamped_cubic,
     line,
     linspace,
     norm,
@@ -251,44 +251,16 @@ def _moved_ends(nodes: FloatArray, problem: RodProblem) -> FloatArray:
 
 
 def _rod_curve(rod: RodSolution, start_dir: FloatArray, end_dir: FloatArray) -> FloatArray:
-    """Dense points of the C2 cubic through the rod's nodes (arc parameter, clamped tangents).
-
-    scipy's ``CubicSpline(s, nodes, bc_type=((1, start_dir), (1, end_dir)))``
-    sampled at the dense parameters, step for step the same arithmetic (so
-    the same values), without its input checks and PPoly object, which cost
-    more than the spline itself at this size.
-    """
-    y = rod.nodes
-    n = y.shape[0] - 1
-    x = linspace(0.0, rod.length_mm, n + 1)
-    dx = np.diff(x)
-    dxr = dx[:, None]
-    slope = np.diff(y, axis=0) / dxr
-    # The tridiagonal system for the node tangents (first derivative given at both ends).
-    diag = np.ones(n + 1)
-    diag[1:-1] = 2 * (dx[:-1] + dx[1:])
-    upper = np.zeros(n)
-    upper[1:] = dx[:-1]
-    lower = np.zeros(n)
-    lower[:-1] = dx[1:]
-    rhs = np.empty((n + 1, 3))
-    rhs[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
-    rhs[0], rhs[-1] = start_dir, end_dir
-    *_, tangent, info = dgtsv(lower, diag, upper, rhs, 1, 1, 1, 1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"rod curve: tridiagonal solve failed (info {info})")
-    # Hermite coefficients per interval, highest power first (CubicHermiteSpline).
-    t = (tangent[:-1] + tangent[1:] - 2 * slope) / dxr
-    c3, c2, c1, c0 = t / dxr, (slope - tangent[:-1]) / dxr - t, tangent[:-1], y[:-1]
+    """Dense points of the C2 cubic through the rod's nodes (arc parameter, clamped tangents)."""
+    n = rod.nodes.shape[0] - 1
     n_dense = max(int(np.ceil(rod.length_mm / DENSE_STEP_MM)), 2)
-    xs = linspace(0.0, rod.length_mm, n_dense + 1)
-    # PPoly's interval: x[i] <= xs < x[i + 1], the last one closed on the right.
-    i = np.minimum(np.searchsorted(x, xs, side="right") - 1, n - 1)
-    u = (xs - x[i])[:, None]
-    u2 = u * u
-    # np.take: several times faster than fancy indexing for gathering rows.
-    c0, c1, c2, c3 = (np.take(c, i, axis=0) for c in (c0, c1, c2, c3))
-    return np.asarray(c0 + c1 * u + c2 * u2 + c3 * (u2 * u))
+    return clamped_cubic(
+        linspace(0.0, rod.length_mm, n + 1),
+        rod.nodes,
+        start_dir,
+        end_dir,
+        linspace(0.0, rod.length_mm, n_dense + 1),
+    )
 
 
 def rod_problem(

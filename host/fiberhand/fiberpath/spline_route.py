@@ -21,7 +21,10 @@ from fiberhand.fiberpath._common import (
     FiberRoute,
     FloatArray,
     arc_length,
+    clamped_cubic,
     line,
+    linspace,
+    row_norms,
     unit,
 )
 from fiberhand.glove import FiberSpec, TunnelSpec
@@ -120,14 +123,15 @@ def _wrapped_spline(
             pts += [wrapped[j] for j, (n, _, _) in enumerate(knuckles) if n == i and j in wrapped]
             pts.append(loop)
         knots = np.vstack(pts)
-        chord = np.linalg.norm(np.diff(knots, axis=0), axis=1)
+        chord = row_norms(knots[1:] - knots[:-1])
         u = np.concatenate([[0.0], np.cumsum(chord)])
-        spline = CubicSpline(u, knots, bc_type=((1, unit(ta)), (1, unit(tb))))
         n_dense = max(int(np.ceil(1.5 * u[-1] / DENSE_STEP_MM)), 2)
-        dense = spline(np.linspace(0.0, u[-1], n_dense + 1))
+        dense = clamped_cubic(
+            u, knots, unit(ta), unit(tb), linspace(0.0, float(u[-1]), n_dense + 1)
+        )
         inside = {}
         for j, (_, k, normal) in enumerate(knuckles):
-            closest = dense[np.argmin(np.linalg.norm(dense - k, axis=1))]
+            closest = dense[np.argmin(row_norms(dense - k))]
             depth = float((k - closest) @ normal)
             if j not in wrapped and depth > 0.0:
                 # Lift the curve along the knuckle's normal where it crosses it;
