@@ -462,9 +462,12 @@ class _Rod:
         nb = 3 * (n + 1)
         vs = v.reshape(-1, v.shape[-1])
         k = vs.shape[0]
-        pad = np.zeros((k, n + 1, 3))
-        pad[:, 1:-1] = vs[:, 3 : nb - 3].reshape(k, n - 1, 3)  # inner node rows 1..N-1
-        out = s.w_b * (pad[:, :-2] - 2.0 * pad[:, 1:-1] + pad[:, 2:])
+        vin = vs[:, 3 : nb - 3].reshape(k, n - 1, 3)  # inner node rows 1..N-1
+        # Bending, D^T v: v_{i-1} - 2 v_i + v_{i+1}, summed in that order, without padding.
+        out = -2.0 * vin
+        out[:, 1:] += vin[:, :-1]
+        out[:, :-1] += vin[:, 1:]
+        out *= s.w_b
         out[:, 0] += vs[:, 0:3] @ (s.w_b * self.perp_a)
         out[:, -1] += vs[:, nb - 3 : nb] @ (s.w_b * self.perp_b)
         # (k, N, 3), segment s: +node s+1, -node s
