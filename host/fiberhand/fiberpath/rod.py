@@ -16,8 +16,9 @@ direction (the hub tunnel). The length is free because the fiber slides
 through the tunnel (its natural boundary condition: no axial force there).
 
 `solve_rod` is Levenberg-Marquardt on these residuals with the analytic
-Jacobian (dense normal equations, n = 3 (N - 1) + 1 unknowns); cost per
-iteration O(N^2) assembly + O(N^3) Cholesky, about 0.1-0.2 ms at N = 40.
+Jacobian (n = 3 (N - 1) + 1 unknowns; banded normal equations bordered by
+the length); cost per iteration O(N), about 0.2 ms at N = 42 on a shared
+2-core machine, nearly all numpy's per-call overhead (README.md, "Cost").
 `solve_rod_reference` minimises the same energy with scipy's L-BFGS-B from
 the analytic gradient, at any resolution: the oracle the fast solve is
 checked against.

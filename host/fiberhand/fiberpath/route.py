@@ -143,9 +143,10 @@ def route_fiber_rod(
     converge, the solve starts from the spline through the loops. The
     result's ``loops_mm`` are the loops' centres after the rod pushed them
     (`rod.displaced_loops`). Cost: one rod solve (about 45 free nodes,
-    O(nodes) work per Levenberg-Marquardt iteration; on this shared machine
-    about 11-17 ms cold, 3-4 ms warm from the previous 60 Hz frame) and the
-    resampling; no state between calls.
+    O(nodes) work per Levenberg-Marquardt iteration) and the resampling;
+    over the ROM protocol on this 2-core machine with another job on it
+    (load about 1.6) about 1.6 ms warm from the previous 60 Hz frame
+    (median 0.8) and 3.7 ms cold (README.md); no state between calls.
     """
     d = DIGITS.index(digit)
     distal = pose.locators[LOCATOR_INDEX[f"{digit}_distal"]]

@@ -179,9 +179,11 @@ def simulate_session(
     recording. With ``c3d`` the markers are also written next to it as
     ``<stem>.c3d``. ``progress`` is called with the number of frames done
     every `REPORT_EVERY` frames and at the end. Cost: about 15 ms per frame
-    with the spline route, 26 with the rod (five fiber routes and forward models
-    dominate). ``geometry``: this recording's fibers, grating curvature and moved
-    loop markers from a world with the same geometry (`RecordedGeometry`), which
+    with the spline route, 18 with the rod (the five fiber routes about 6 of
+    them; they and the forward models dominate), measured on the first 10 s of
+    the ROM protocol on a 2-core machine with another job on it. ``geometry``:
+    this recording's fibers, grating curvature and moved loop markers from a
+    world with the same geometry (`RecordedGeometry`), which
     skips the routes and the forward curvature; ``keep_curvature``: return the
     grating curvature and moved loop markers of every frame in the stats, for such
     a world (with ``geometry`` there is nothing new to keep). ``route_model``:
