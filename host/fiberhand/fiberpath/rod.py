@@ -16,8 +16,9 @@ direction (the hub tunnel). The length is free because the fiber slides
 through the tunnel (its natural boundary condition: no axial force there).
 
 `solve_rod` is Levenberg-Marquardt on these residuals with the analytic
-Jacobian (dense normal equations, n = 3 (N - 1) + 1 unknowns); cost per
-iteration O(N^2) assembly + O(N^3) Cholesky, about 0.1-0.2 ms at N = 40.
+Jacobian (n = 3 (N - 1) + 1 unknowns; banded normal equations bordered by
+the length); cost per iteration O(N), about 0.2 ms at N = 42 on a shared
+2-core machine, nearly all numpy's per-call overhead (README.md, "Cost").
 `solve_rod_reference` minimises the same energy with scipy's L-BFGS-B from
 the analytic gradient, at any resolution: the oracle the fast solve is
 checked against.
@@ -36,13 +37,16 @@ Physical constants and their sources: README.md in this folder.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solveh_banded
+from scipy.linalg.lapack import dpbsv
 from scipy.optimize import minimize
+
+from fiberhand.fiberpath._common import arc_length, linspace, row_norms
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -68,6 +72,7 @@ SILICA_E_MPA = 72_000.0
 FIBER_DIAMETER_MM = 0.125
 
 
+@lru_cache(maxsize=1)
 def tube_bending_stiffness_n_mm2() -> float:
     """EI of the tube plus the loose fiber inside it (N mm^2): about 65."""
     tube = np.pi / 64.0 * (TUBE_OD_MM**4 - TUBE_ID_MM**4) * NITINOL_E_MPA
@@ -75,6 +80,7 @@ def tube_bending_stiffness_n_mm2() -> float:
     return float(tube + fiber)
 
 
+@lru_cache(maxsize=1)
 def tube_axial_stiffness_n() -> float:
     """EA of the tube (N): about 4100; the rod is practically inextensible."""
     return float(np.pi / 4.0 * (TUBE_OD_MM**2 - TUBE_ID_MM**2) * NITINOL_E_MPA)
@@ -101,6 +107,9 @@ SKIN_SMOOTHING_MM = 0.05
 #: Signed depths below -SKIN_SMOOTHING_FLOOR smoothing lengths count as far outside.
 SKIN_SMOOTHING_FLOOR = 20.0
 
+
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 #: Largest Levenberg-Marquardt damping at which a short step counts as convergence
 #: (numerical): with more damping the step is short because it is damped.
@@ -155,6 +164,42 @@ class Skin:
             np.zeros(0),
         )
 
+    @cached_property
+    def _profile_tables(self) -> tuple[FloatArray, FloatArray, FloatArray, IntArray]:
+        """Raveled (nb m) knots, heights, the pieces' slopes (last column unused) and each
+        slab's first entry: built once, as the depth is taken at every solver step."""
+        kn, hk = self.slab_knots, self.slab_height
+        slopes = np.zeros_like(kn)
+        slopes[:, :-1] = (hk[:, 1:] - hk[:, :-1]) / (kn[:, 1:] - kn[:, :-1])
+        first = np.arange(0, kn.size, kn.shape[1], dtype=np.intp)
+        return kn.ravel(), hk.ravel(), slopes.ravel(), first
+
+    def _slab_depths(self, p: FloatArray) -> tuple[FloatArray, ...]:
+        """Each point's depth in each slab (n, nb), and what its gradient needs."""
+        knots, heights, slopes, first = self._profile_tables
+        m = self.slab_knots.shape[1]
+        d = p[:, None, :] - self.slab_origin[None]
+        a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
+        a = np.minimum(np.maximum(a_raw, self.slab_extent[:, 0]), self.slab_extent[:, 1])
+        # Piece of the profile, as an index into the raveled (nb, m) tables.
+        if m > 2:
+            piece = first + (a > self.slab_knots[:, 1])
+        else:
+            piece = np.tile(first, (p.shape[0], 1))
+        for j in range(2, m - 1):
+            piece += a > self.slab_knots[:, j]
+        slope = slopes[piece]
+        h = heights[piece] + slope * (a - knots[piece])
+        perp = d - a[..., None] * self.slab_x[None]
+        rho = np.sqrt(np.einsum("nkj,nkj->nk", perp, perp))
+        return h - rho, a_raw, a, slope, perp, rho
+
+    def max_depth(self, p: FloatArray) -> float:
+        """``depth(p)[0].max()``: the largest depth of points p (n, 3), 0 outside; no gradient."""
+        if self.cyl_centre.shape[0] or not self.slab_origin.shape[0]:
+            return float(self.depth(p)[0].max())
+        return max(0.0, float(self._slab_depths(p)[0].max()))
+
     def depth(self, p: FloatArray, floor: float = 0.0) -> tuple[FloatArray, FloatArray]:
         """Depth inside the skin (mm) of points p (n, 3), and its gradient (n, 3).
 
@@ -163,31 +208,22 @@ class Skin:
         with a zero gradient.
         """
         n = p.shape[0]
-        best = np.full(n, floor)
-        grad = np.zeros((n, 3))
         if self.slab_origin.shape[0]:
-            d = p[:, None, :] - self.slab_origin[None]
-            a_raw = np.einsum("nkj,kj->nk", d, self.slab_x)
-            a = np.clip(a_raw, self.slab_extent[None, :, 0], self.slab_extent[None, :, 1])
-            kn, hk = self.slab_knots, self.slab_height
-            seg = np.sum(a[..., None] > kn[None, :, 1:-1], axis=2)  # (n, nb) piece of the profile
-            cols = np.arange(kn.shape[0])[None, :]
-            k0, h0 = kn[cols, seg], hk[cols, seg]
-            slope = (hk[cols, seg + 1] - h0) / (kn[cols, seg + 1] - k0)
-            h = h0 + slope * (a - k0)
-            perp = d - a[..., None] * self.slab_x[None]
-            rho = np.sqrt(np.einsum("nkj,nkj->nk", perp, perp))
-            depth = h - rho
+            depth, a_raw, a, slope, perp, rho = self._slab_depths(p)
+            nb = depth.shape[1]
             k = np.argmax(depth, axis=1)
-            rows = np.arange(n)
-            dk = depth[rows, k]
-            hit = dk > best
-            best = np.where(hit, dk, best)
-            within = (a_raw[rows, k] == a[rows, k])[:, None]  # no slope term on the caps
-            g = np.where(within, slope[rows, k, None] * self.slab_x[k], 0.0) - perp[
-                rows, k
-            ] / np.maximum(rho[rows, k], 1e-12)[:, None]
-            grad = np.where(hit[:, None], g, grad)
+            at = np.arange(0, n * nb, nb) + k  # (row, k) in the raveled (n, nb) arrays
+            dk = depth.ravel()[at]
+            hit = dk > floor
+            best = np.where(hit, dk, floor)
+            slope = np.where(a_raw == a, slope, 0.0)  # no slope term on the caps
+            g = slope.ravel()[at][:, None] * self.slab_x[k] - perp.reshape(-1, 3)[at] / np.maximum(
+                rho.ravel()[at], 1e-12
+            )[:, None]
+            grad = np.where(hit[:, None], g, 0.0)
+        else:
+            best = np.full(n, floor)
+            grad = np.zeros((n, 3))
         if self.cyl_centre.shape[0]:
             d = p[:, None, :] - self.cyl_centre[None]
             along = np.einsum("nkj,kj->nk", d, self.cyl_axis)
@@ -254,20 +290,24 @@ def _second_difference(n: int) -> FloatArray:
 
 
 @lru_cache(maxsize=64)
-def _bending_bands(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Diagonals 0, 1, 2 of D^T D for the 1-D second difference over the free nodes (N >= 4)."""
+def _bending_blocks(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Node blocks on diagonals 0, 1, 2 of D^T D for the second difference (N >= 4), 3x3 each."""
     d0 = np.full(n - 1, 6.0)
     d0[[0, -1]] = 5.0
-    return d0, np.full(n - 2, -4.0), np.full(n - 3, 1.0)
+    out = tuple(d[:, None, None] * _EYE3 for d in (d0, np.full(n - 2, -4.0), np.full(n - 3, 1.0)))
+    for block in out:
+        block.setflags(write=False)
+    return out[0], out[1], out[2]
 
 
 @lru_cache(maxsize=64)
-def _band_index(n: int) -> tuple[IntArray, IntArray, IntArray]:
+def _band_index(n: int) -> tuple[IntArray, IntArray]:
     """Where the node blocks' entries go in banded upper storage, ab[8 + i - j, j] = A[i, j].
 
     Blocks b0 (N - 1, 3, 3) on the node diagonal, b1 (N - 2, 3, 3) and b2
     (N - 3, 3, 3) one and two nodes above it, raveled and concatenated;
-    ``pick`` selects the entries on or above the diagonal.
+    ``pick`` selects the entries on or above the diagonal, ``target`` is
+    where each goes in the raveled (9, 3 (N - 1)) storage.
     """
     rows, cols = [], []
     for count, off in ((n - 1, 0), (n - 2, 1), (n - 3, 2)):
@@ -276,7 +316,8 @@ def _band_index(n: int) -> tuple[IntArray, IntArray, IntArray]:
         cols.append((3 * (k + off) + bj).ravel())
     i, j = np.concatenate(rows), np.concatenate(cols)
     pick = np.flatnonzero(j >= i)
-    return (8 + i[pick] - j[pick]).astype(np.intp), j[pick].astype(np.intp), pick.astype(np.intp)
+    target = (8 + i[pick] - j[pick]) * 3 * (n - 1) + j[pick]
+    return target.astype(np.intp), pick.astype(np.intp)
 
 
 @dataclass
@@ -311,43 +352,60 @@ class _Rod:
         self.w_axial = float(np.sqrt(problem.axial_n / (length0 / n_segments)))
         self.w_loop = float(np.sqrt(problem.loop_n_per_mm))
         ta, tb = problem.start_dir, problem.end_dir
-        self.perp_a = np.sqrt(2.0) * (np.eye(3) - np.outer(ta, ta))
-        self.perp_b = np.sqrt(2.0) * (np.eye(3) - np.outer(tb, tb))
+        self.perp_a = np.sqrt(2.0) * (_EYE3 - ta[:, None] * ta[None, :])
+        self.perp_b = np.sqrt(2.0) * (_EYE3 - tb[:, None] * tb[None, :])
+        # The clamps' blocks of J^T J, up to the bending weight.
+        self.perp_aa = self.perp_a.T @ self.perp_a
+        self.perp_bb = self.perp_b.T @ self.perp_b
 
     def nodes(self, z: FloatArray) -> FloatArray:
-        return np.vstack([self.p.start, z[:-1].reshape(-1, 3), self.p.end])
+        x = np.empty((self.n + 1, 3))
+        x[0], x[1:-1], x[-1] = self.p.start, z[:-1].reshape(-1, 3), self.p.end
+        return x
 
     def evaluate(self, z: FloatArray) -> _State:
         p, n = self.p, self.n
+        nb = 3 * (n + 1)
+        n_loops = p.loops.shape[0]
         ds = float(z[-1]) / n
         x = self.nodes(z)
-        w_b = float(np.sqrt(p.bending_n_mm2 / ds**3))
-        inner = x[:-2] - 2.0 * x[1:-1] + x[2:]
-        end_a = self.perp_a @ (x[1] - x[0])
-        end_b = self.perp_b @ (x[-2] - x[-1])
-        r_bend = w_b * np.concatenate([end_a, inner.ravel(), end_b])
-        seg = np.diff(x, axis=0)
+        w_b = math.sqrt(p.bending_n_mm2 / ds**3)
+        # Residuals written in place: bending, axial, loops, skin.
+        r = np.empty(nb + n + 3 * n_loops + n - 1)
+        r[0:3] = self.perp_a @ (x[1] - x[0])
+        r[3 : nb - 3] = (x[:-2] - 2.0 * x[1:-1] + x[2:]).ravel()
+        r[nb - 3 : nb] = self.perp_b @ (x[-2] - x[-1])
+        r[:nb] *= w_b
+        seg = x[1:] - x[:-1]
         seg_len = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        r_axial = self.w_axial * (seg_len - ds)
-        # Loops: nearest point of the polyline to each loop centre.
-        n_loops = p.loops.shape[0]
-        r_loop = np.zeros(3 * n_loops)
+        r[nb : nb + n] = self.w_axial * (seg_len - ds)
+        # Loops: nearest point of the polyline to each loop centre (all loops at once).
+        r_loop = r[nb + n : nb + n + 3 * n_loops]
+        r_loop[:] = 0.0
         loops: list[tuple[int, float, FloatArray]] = []
-        for j in range(n_loops):
-            c = p.loops[j]
-            u = np.clip(np.einsum("ij,ij->i", c - x[:-1], seg) / seg_len**2, 0.0, 1.0)
-            q = x[:-1] + u[:, None] * seg - c
-            dist2 = np.einsum("ij,ij->i", q, q)
-            i = int(np.argmin(dist2))
-            de = float(np.sqrt(dist2[i]))
-            if de > p.loop_play_mm:
-                e = q[i] / de
-                r_loop[3 * j : 3 * j + 3] = self.w_loop * (de - p.loop_play_mm) * e
-                ee = np.outer(e, e)
-                dr = self.w_loop * (ee + (de - p.loop_play_mm) / de * (np.eye(3) - ee))
-            else:
-                dr = np.zeros((3, 3))
-            loops.append((i, float(u[i]), dr))
+        if n_loops:
+            c = p.loops[:, None, :]
+            u = np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len**2
+            u = np.minimum(np.maximum(u, 0.0), 1.0)
+            q = x[:-1] + u[..., None] * seg - c
+            dist2 = np.einsum("mij,mij->mi", q, q)
+            for j, i in enumerate(np.argmin(dist2, axis=1).tolist()):
+                de = math.sqrt(dist2[j, i])
+                if de > p.loop_play_mm:
+                    # 3-vectors in Python floats: the same IEEE operations as numpy's
+                    # elementwise ones, without their per-call cost.
+                    e = [v / de for v in q[j, i].tolist()]
+                    f = self.w_loop * (de - p.loop_play_mm)
+                    r_loop[3 * j : 3 * j + 3] = [f * v for v in e]
+                    g = (de - p.loop_play_mm) / de
+                    # w (e e^T + g (I - e e^T))
+                    w, eye = self.w_loop, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                    ee = [ea * eb for ea in e for eb in e]
+                    dr = np.array([w * (v + g * (d - v)) for v, d in zip(ee, eye, strict=True)])
+                    dr = dr.reshape(3, 3)
+                else:
+                    dr = np.zeros((3, 3))
+                loops.append((i, float(u[j, i]), dr))
         signed, sgrad = p.skin.depth(x[1:-1], -SKIN_SMOOTHING_FLOOR * SKIN_SMOOTHING_MM)
         # Softplus of the signed depth: the contact force sets in over about
         # SKIN_SMOOTHING_MM instead of at once, so the Gauss-Newton model sees the
@@ -355,18 +413,19 @@ class _Rod:
         t = signed / SKIN_SMOOTHING_MM
         depth = SKIN_SMOOTHING_MM * np.logaddexp(0.0, t)
         dgrad = (0.5 * (1.0 + np.tanh(0.5 * t)))[:, None] * sgrad
-        w_c = float(np.sqrt(p.skin_n_per_mm2 * ds))
-        r = np.concatenate([r_bend, r_axial, r_loop, w_c * depth])
+        w_c = math.sqrt(p.skin_n_per_mm2 * ds)
+        r[nb + n + 3 * n_loops :] = w_c * depth
         return _State(x, ds, w_b, r, seg / seg_len[:, None], loops, depth, dgrad, w_c)
 
-    def _length_column(self, s: _State, length: float) -> FloatArray:
-        """d r / d length."""
+    def _length_column(self, s: _State, length: float, out: FloatArray | None = None) -> FloatArray:
+        """d r / d length (into ``out`` when given)."""
         n = self.n
         nb = 3 * (n + 1)
-        col = np.zeros(s.r.size)
+        r0 = nb + n + 3 * self.p.loops.shape[0]
+        col = np.empty(s.r.size) if out is None else out
         col[:nb] = -1.5 / length * s.r[:nb]
         col[nb : nb + n] = -self.w_axial / n
-        r0 = nb + n + 3 * self.p.loops.shape[0]
+        col[nb + n : r0] = 0.0
         col[r0:] = 0.5 * s.r[r0:] / length
         return col
 
@@ -396,26 +455,35 @@ class _Rod:
         return jm
 
     def _apply_jt(self, s: _State, v: FloatArray) -> FloatArray:
-        """J_nodes^T v for a vector v over the residual rows (N - 1, 3), without forming J."""
+        """J_nodes^T v for vectors v over the residual rows, without forming J.
+
+        v (rows,) -> (3 (N - 1),), or k vectors at once (k, rows) -> (k, 3 (N - 1)).
+        """
         n = self.n
         nb = 3 * (n + 1)
-        out = np.zeros((n - 1, 3))
-        out[0] += s.w_b * self.perp_a.T @ v[0:3]
-        out[-1] += s.w_b * self.perp_b.T @ v[nb - 3 : nb]
-        vin = v[3 : nb - 3].reshape(n - 1, 3)  # inner node rows 1..N-1
-        pad = np.vstack([np.zeros((1, 3)), vin, np.zeros((1, 3))])
-        out += s.w_b * (pad[:-2] - 2.0 * pad[1:-1] + pad[2:])
-        va = v[nb : nb + n, None] * (self.w_axial * s.unit)  # (N, 3), segment s: +node s+1, -node s
-        out += va[:-1] - va[1:]
+        vs = v.reshape(-1, v.shape[-1])
+        k = vs.shape[0]
+        vin = vs[:, 3 : nb - 3].reshape(k, n - 1, 3)  # inner node rows 1..N-1
+        # Bending, D^T v: v_{i-1} - 2 v_i + v_{i+1}, summed in that order, without padding.
+        out = -2.0 * vin
+        out[:, 1:] += vin[:, :-1]
+        out[:, :-1] += vin[:, 1:]
+        out *= s.w_b
+        out[:, 0] += vs[:, 0:3] @ (s.w_b * self.perp_a)
+        out[:, -1] += vs[:, nb - 3 : nb] @ (s.w_b * self.perp_b)
+        # (k, N, 3), segment s: +node s+1, -node s
+        va = vs[:, nb : nb + n, None] * (self.w_axial * s.unit)
+        out += va[:, :-1] - va[:, 1:]
         r0 = nb + n
         for j, (i, u, dr) in enumerate(s.loops):
-            vl = dr.T @ v[r0 + 3 * j : r0 + 3 * j + 3]
-            for node, wgt in ((i, 1.0 - u), (i + 1, u)):
-                if 1 <= node <= n - 1:
-                    out[node - 1] += wgt * vl
+            vl = vs[:, r0 + 3 * j : r0 + 3 * j + 3] @ dr  # (k, 3): dr^T v for each vector
+            lo, hi = max(i, 1), min(i + 1, n - 1)  # the segment's free end nodes
+            if lo <= hi:
+                wgt = np.array([1.0 - u, u])[lo - i : hi - i + 1]
+                out[:, lo - 1 : hi] += wgt[:, None] * vl[:, None, :]
         r0 += 3 * len(s.loops)
-        out += (s.w_c * v[r0:])[:, None] * s.dgrad
-        return out.ravel()
+        out += (s.w_c * vs[:, r0:])[:, :, None] * s.dgrad
+        return out.reshape(v.shape[:-1] + (3 * (n - 1),))
 
     def normal_equations(
         self, s: _State, length: float
@@ -427,38 +495,49 @@ class _Rod:
         """
         n = self.n
         nf = 3 * (n - 1)
-        col = self._length_column(s, length)
-        grad = np.concatenate([self._apply_jt(s, s.r), [col @ s.r]])
-        b = self._apply_jt(s, col)
+        v = np.empty((2, s.r.size))  # r and the length column, through J^T together
+        v[0] = s.r
+        col = self._length_column(s, length, out=v[1])
+        jt_r, b = self._apply_jt(s, v)
+        grad = np.append(jt_r, col @ s.r)
         c = float(col @ col)
         # 3x3 blocks on node diagonals 0, 1, 2.
-        d0, d1, d2 = _bending_bands(n)
+        d0, d1, d2 = _bending_blocks(n)
         w2 = s.w_b**2
-        eye = np.eye(3)
-        b0 = (w2 * d0)[:, None, None] * eye
-        b1 = (w2 * d1)[:, None, None] * eye
-        b2 = (w2 * d2)[:, None, None] * eye
-        b0[0] += w2 * self.perp_a.T @ self.perp_a
-        b0[-1] += w2 * self.perp_b.T @ self.perp_b
-        uu = self.w_axial**2 * np.einsum(
-            "si,sj->sij", s.unit, s.unit
-        )  # segment s joins nodes s, s+1
+        b0, b1, b2 = w2 * d0, w2 * d1, w2 * d2
+        b0[0] += w2 * self.perp_aa
+        b0[-1] += w2 * self.perp_bb
+        # Segment s joins nodes s, s+1.
+        uu = self.w_axial**2 * (s.unit[:, :, None] * s.unit[:, None, :])
         b0 += uu[1:] + uu[:-1]
         b1 -= uu[1:-1]
         for i, u, dr in s.loops:
             m = dr.T @ dr
-            nodes = [(node, wgt) for node, wgt in ((i, 1.0 - u), (i + 1, u)) if 1 <= node <= n - 1]
-            for na, wa in nodes:
-                for nb_, wb_ in nodes:
-                    if na == nb_:
-                        b0[na - 1] += wa * wb_ * m
-                    elif nb_ == na + 1:
-                        b1[na - 1] += wa * wb_ * m
-        b0 += s.w_c**2 * np.einsum("ki,kj->kij", s.dgrad, s.dgrad)
+            lo, hi = max(i, 1), min(i + 1, n - 1)  # the segment's free end nodes
+            if lo <= hi:
+                wgt = np.array([1.0 - u, u])[lo - i : hi - i + 1]
+                b0[lo - 1 : hi] += (wgt * wgt)[:, None, None] * m
+                if lo < hi:
+                    b1[lo - 1] += (wgt[0] * wgt[1]) * m
+        b0 += s.w_c**2 * (s.dgrad[:, :, None] * s.dgrad[:, None, :])
         ab = np.zeros((9, nf))
-        band_row, band_col, pick = _band_index(n)
-        ab[band_row, band_col] = np.concatenate([b0.ravel(), b1.ravel(), b2.ravel()])[pick]
+        target, pick = _band_index(n)
+        ab.ravel()[target] = np.concatenate([b0.ravel(), b1.ravel(), b2.ravel()])[pick]
         return grad, ab, b, c
+
+
+def _solve_banded_spd(ab: FloatArray, rhs: FloatArray) -> FloatArray:
+    """``solveh_banded(ab, rhs)`` (upper storage; ab is overwritten): the same LAPACK
+    pbsv, without scipy's argument checks, which cost as much as the solve here.
+
+    Pass Fortran-ordered arrays: f2py copies any other into that order first.
+    """
+    _, y, info = dpbsv(ab, rhs, lower=0, overwrite_ab=1, overwrite_b=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal pbsv")
+    return np.asarray(y)
 
 
 def initial_nodes(
@@ -466,9 +545,12 @@ def initial_nodes(
 ) -> FloatArray:
     """N + 1 nodes equally spaced along a guide polyline (default: start, loops, end)."""
     g = guide if guide is not None else np.vstack([problem.start, problem.loops, problem.end])
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g, axis=0), axis=1))])
-    s = np.linspace(0.0, arc[-1], n_segments + 1)
-    return np.column_stack([np.interp(s, arc, g[:, k]) for k in range(3)])
+    arc = np.concatenate([[0.0], np.cumsum(row_norms(g[1:] - g[:-1]))])
+    s = linspace(0.0, float(arc[-1]), n_segments + 1)
+    out = np.empty((n_segments + 1, 3))
+    for k in range(3):
+        out[:, k] = np.interp(s, arc, g[:, k])
+    return out
 
 
 def solve_rod(
@@ -492,7 +574,7 @@ def solve_rod(
     by the length, two banded Cholesky solves; no dense matrix.
     """
     x0 = initial_nodes(problem, n_segments) if start_nodes is None else start_nodes
-    length0 = float(np.sum(np.linalg.norm(np.diff(x0, axis=0), axis=1)))
+    length0 = arc_length(x0)
     rod = _Rod(problem, n_segments, length0)
     z = np.concatenate([x0[1:-1].ravel(), [length0]])
     state = rod.evaluate(z)
@@ -502,14 +584,20 @@ def solve_rod(
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is reported
         grad, ab, b, c = rod.normal_equations(state, float(z[-1]))
-        diag = ab[8].copy()
+        diag = np.maximum(ab[8], 1e-9)
+        rhs = np.empty((b.size, 2), order="F")
+        rhs[:, 0], rhs[:, 1] = grad[:-1], b
+        step = np.empty_like(z)
         while True:
-            damped = ab.copy()
-            damped[8] += lam * np.maximum(diag, 1e-9)
-            y = solveh_banded(damped, np.column_stack([grad[:-1], b]), check_finite=False)
-            dl = -(grad[-1] - b @ y[:, 0]) / (c * (1.0 + lam) - b @ y[:, 1])
-            step = np.concatenate([-y[:, 0] - y[:, 1] * dl, [dl]])
-            trial = rod.evaluate(z + step)
+            damped = np.array(ab, order="F")
+            damped[8] += lam * diag
+            y = _solve_banded_spd(damped, rhs)
+            by = b @ y
+            dl = -(grad[-1] - by[0]) / (c * (1.0 + lam) - by[1])
+            step[:-1] = -y[:, 0] - y[:, 1] * dl
+            step[-1] = dl
+            z_trial = z + step
+            trial = rod.evaluate(z_trial)
             e_new = 0.5 * float(trial.r @ trial.r)
             if e_new <= energy or lam > 1e10:
                 break
@@ -519,7 +607,7 @@ def solve_rod(
             small = lam <= LM_CONVERGED_LAMBDA and (
                 float(np.max(np.abs(step))) < tol_mm or energy - e_new < tol_energy * energy
             )
-            z, state, energy = z + step, trial, e_new
+            z, state, energy = z_trial, trial, e_new
             lam = max(lam / 10.0, 1e-9)
             if small:
                 converged = True
@@ -542,13 +630,16 @@ def displaced_loops(problem: RodProblem, nodes: FloatArray) -> FloatArray:
     seg = np.diff(x, axis=0)
     seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-24)
     out = np.array(problem.loops, dtype=np.float64, copy=True)
-    for j, c in enumerate(problem.loops):
-        u = np.clip(np.einsum("ij,ij->i", c - x[:-1], seg) / seg_len2, 0.0, 1.0)
-        near = x[:-1] + u[:, None] * seg
-        dist = np.linalg.norm(near - c, axis=1)
-        i = int(np.argmin(dist))
-        if dist[i] > problem.loop_play_mm:
-            out[j] = c + (dist[i] - problem.loop_play_mm) / dist[i] * (near[i] - c)
+    if not out.shape[0]:
+        return out
+    c = out[:, None, :]  # all loops at once (m, N, .)
+    u = np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len2
+    near = x[:-1] + np.minimum(np.maximum(u, 0.0), 1.0)[..., None] * seg
+    dist = np.sqrt(np.add.reduce((near - c) * (near - c), axis=2))
+    for j, i in enumerate(np.argmin(dist, axis=1).tolist()):
+        if dist[j, i] > problem.loop_play_mm:
+            stretch = (dist[j, i] - problem.loop_play_mm) / dist[j, i]
+            out[j] = out[j] + stretch * (near[j, i] - out[j])
     return out
 
 

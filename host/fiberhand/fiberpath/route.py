@@ -30,7 +30,7 @@ and mechanics only; sensor error sources belong to the simulator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -43,7 +43,11 @@ from fiberhand.fiberpath._common import (
     FiberRoute,
     FloatArray,
     arc_length,
+    clamped_cubic,
     line,
+    linspace,
+    norm,
+    row_norms,
     unit,
 )
 from fiberhand.fiberpath.rod import (
@@ -139,9 +143,10 @@ def route_fiber_rod(
     converge, the solve starts from the spline through the loops. The
     result's ``loops_mm`` are the loops' centres after the rod pushed them
     (`rod.displaced_loops`). Cost: one rod solve (about 45 free nodes,
-    O(nodes) work per Levenberg-Marquardt iteration; on this shared machine
-    about 11-17 ms cold, 3-4 ms warm from the previous 60 Hz frame) and the
-    resampling; no state between calls.
+    O(nodes) work per Levenberg-Marquardt iteration) and the resampling;
+    over the ROM protocol on this 2-core machine with another job on it
+    (load about 1.6) about 1.6 ms warm from the previous 60 Hz frame
+    (median 0.8) and 3.7 ms cold (README.md); no state between calls.
     """
     d = DIGITS.index(digit)
     distal = pose.locators[LOCATOR_INDEX[f"{digit}_distal"]]
@@ -160,7 +165,7 @@ def route_fiber_rod(
         # starts inside the skin (one the bones moved onto could otherwise be pushed out on
         # the wrong side of the skin's slab pieces and settle there).
         warm = initial_nodes(problem, n_seg, _moved_ends(previous.rod_nodes_mm, problem))
-        if problem.skin.depth(warm)[0].max() <= WARM_DEPTH_MM:
+        if problem.skin.max_depth(warm) <= WARM_DEPTH_MM:
             start_nodes = warm
     rod = None if start_nodes is None else solve_rod(problem, n_seg, start_nodes)
     if rod is None or not rod.converged:
@@ -168,24 +173,19 @@ def route_fiber_rod(
         # glitch in a recorded motion jumps a joint 35 deg in one frame).
         guide = spline_guide(pose, digit, problem)
         rod = solve_rod(problem, n_seg, initial_nodes(problem, n_seg, guide))
-    before_tunnel = np.vstack(
-        [line(distal, run_end), _rod_curve(rod, -axis, -tun.entrance_dir)[1:]]
-    )
-    dense = np.vstack(
-        [
-            before_tunnel,
-            tun.inside,
-            tun.outlet
-            + np.outer(np.arange(0.0, fiber.length_mm + 1.0, DENSE_STEP_MM), tun.outlet_dir),
-        ]
-    )
-
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    run, curve = line(distal, run_end), _rod_curve(rod, -axis, -tun.entrance_dir)[1:]
+    tail, tail_steps = tun.tail(fiber.length_mm)
+    dense = np.vstack([run, curve, tail])
+    n_before = run.shape[0] + curve.shape[0]  # dense points before the tunnel
+    head = dense[: n_before + 1]  # up to the tunnel's first dense point
+    steps = np.concatenate([row_norms(head[1:] - head[:-1]), tail_steps])
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
     from_distal = np.arange(fiber.n_points) * fiber.spacing_mm
-    samples = np.column_stack([np.interp(from_distal, arc, dense[:, k]) for k in range(3)])
-    points = samples[::-1].copy()
+    points = np.empty((fiber.n_points, 3))
+    for k in range(3):  # index 0 is proximal
+        points[:, k] = np.interp(from_distal, arc, dense[:, k])[::-1]
     # Arc position of the outlet from the distal grating, then in index units.
-    outlet_arc = arc[before_tunnel.shape[0] - 1] + tun.inside_arc_mm
+    outlet_arc = arc[n_before - 1] + tun.inside_arc_mm
     tunnel_start = (fiber.length_mm - outlet_arc) / fiber.spacing_mm
     roles = LOOP_ROLES[digit == "thumb"]
     loops = dict(zip(roles, displaced_loops(problem, rod.nodes), strict=True))
@@ -202,6 +202,19 @@ class _TunnelPath:
     outlet_dir: FloatArray  # unit, pointing out of the outlet
     inside: FloatArray  # dense points from the entrance (excluded) to the outlet (excluded)
     inside_arc_mm: float  # dense arc length from the entrance to the outlet
+    _tails: dict[float, tuple[FloatArray, FloatArray]] = field(default_factory=dict, compare=False)
+
+    def tail(self, fiber_length_mm: float) -> tuple[FloatArray, FloatArray]:
+        """Dense points from the entrance (excluded) through the tunnel and a straight run of
+        ``fiber_length_mm`` past the outlet, and their step lengths: the same for every pose,
+        so built once (the lengths cost more than the rest of the resampling)."""
+        hit = self._tails.get(fiber_length_mm)
+        if hit is None:
+            run = np.arange(0.0, fiber_length_mm + 1.0, DENSE_STEP_MM)
+            points = np.vstack([self.inside, self.outlet + np.outer(run, self.outlet_dir)])
+            hit = (points, row_norms(points[1:] - points[:-1]))
+            self._tails[fiber_length_mm] = hit
+        return hit
 
 
 _TUNNEL_CACHE: dict[bytes, _TunnelPath] = {}
@@ -233,7 +246,7 @@ def _tunnel_path(tunnel: TunnelSpec) -> _TunnelPath:
 
 def _moved_ends(nodes: FloatArray, problem: RodProblem) -> FloatArray:
     """A previous rod's nodes with its end displacements blended linearly onto the new clamps."""
-    w = np.linspace(1.0, 0.0, nodes.shape[0])[:, None]
+    w = linspace(1.0, 0.0, nodes.shape[0])[:, None]
     moved = nodes + w * (problem.start - nodes[0]) + (1.0 - w) * (problem.end - nodes[-1])
     return np.asarray(moved)
 
@@ -241,10 +254,14 @@ def _moved_ends(nodes: FloatArray, problem: RodProblem) -> FloatArray:
 def _rod_curve(rod: RodSolution, start_dir: FloatArray, end_dir: FloatArray) -> FloatArray:
     """Dense points of the C2 cubic through the rod's nodes (arc parameter, clamped tangents)."""
     n = rod.nodes.shape[0] - 1
-    s = np.linspace(0.0, rod.length_mm, n + 1)
-    spline = CubicSpline(s, rod.nodes, bc_type=((1, start_dir), (1, end_dir)))
     n_dense = max(int(np.ceil(rod.length_mm / DENSE_STEP_MM)), 2)
-    return np.asarray(spline(np.linspace(0.0, rod.length_mm, n_dense + 1)))
+    return clamped_cubic(
+        linspace(0.0, rod.length_mm, n + 1),
+        rod.nodes,
+        start_dir,
+        end_dir,
+        linspace(0.0, rod.length_mm, n_dense + 1),
+    )
 
 
 def rod_problem(
@@ -315,20 +332,17 @@ def digit_skin(
     roles = ["distal", "intermediate"] + ([] if digit == "thumb" else ["proximal"])
     seg_of_role = [2, 1, 0]
     origin, rot = pose.segment_origin[d], pose.segment_rotation[d]
-    heights = [
-        float((pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] - origin[s]) @ rot[s, :, 2])
-        for r, s in zip(roles, seg_of_role, strict=False)
-    ]
+    # Each locator relative to its bone: its height (dorsal z) and its position along x.
+    segs = seg_of_role[: len(roles)]
+    rel = pose.locators[[LOCATOR_INDEX[f"{digit}_{r}"] for r in roles]] - origin[segs]
+    heights = np.einsum("ij,ij->i", rel, rot[segs, :, 2]).tolist()
     # Bone lengths (joint to joint; distal to the tip) and each locator's fraction along its bone.
     length = [
-        float(np.linalg.norm(origin[1] - origin[0])),
-        float(np.linalg.norm(origin[2] - origin[1])),
-        float(np.linalg.norm(pose.tips[d] - origin[2])),
+        norm(origin[1] - origin[0]),
+        norm(origin[2] - origin[1]),
+        norm(pose.tips[d] - origin[2]),
     ]
-    at = [
-        float((pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] - origin[s]) @ rot[s, :, 0])
-        for r, s in zip(roles, seg_of_role, strict=False)
-    ]
+    at = np.einsum("ij,ij->i", rel, rot[segs, :, 0]).tolist()
     if run_end is not None:
         at[0] = min(at[0], float((run_end - origin[2]) @ rot[2, :, 0]))
     if digit == "thumb":
@@ -353,9 +367,11 @@ def digit_skin(
                        entrance),
         ]
     m = max(len(s[3]) for s in slabs)
-    knots = np.array(
-        [np.pad(s[3], (0, m - len(s[3])), mode="edge") for s in slabs], dtype=np.float64
-    )
+
+    def padded(values: list[float]) -> list[float]:  # repeat the last value up to m
+        return list(values) + [values[-1]] * (m - len(values))
+
+    knots = np.array([padded(s[3]) for s in slabs], dtype=np.float64)
     # Pad repeated knots with distinct values so np.interp and the slopes stay defined.
     knots = knots + np.arange(m)[None, :] * 1e-9
     return Skin(
@@ -364,9 +380,7 @@ def digit_skin(
         slab_z=np.array([s[1][:, 2] for s in slabs]),
         slab_extent=np.array([s[2] for s in slabs]),
         slab_knots=knots,
-        slab_height=np.array(
-            [np.pad(s[4], (0, m - len(s[4])), mode="edge") for s in slabs], dtype=np.float64
-        ),
+        slab_height=np.array([padded(s[4]) for s in slabs], dtype=np.float64),
         cyl_centre=np.zeros((0, 3)),
         cyl_axis=np.zeros((0, 3)),
         cyl_x_prox=np.zeros((0, 3)),
@@ -392,7 +406,7 @@ def _base_slab(
     h0 = radius
     if entrance is not None:
         a_e = float((entrance - origin) @ rot[:, 0])
-        z_e = float(np.linalg.norm(entrance - origin - a_e * rot[:, 0]))
+        z_e = norm(entrance - origin - a_e * rot[:, 0])
         if a0 < a_e < a1:
             a0, h0 = a_e, min(radius, z_e)
     return origin, rot, (a0, a1), [a0, a1], [h0, radius]
