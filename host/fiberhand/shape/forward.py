@@ -46,6 +46,7 @@ class CurveCurvature:
     n1: FloatArray  # (F, 3) unit, parallel transported from initial_n1
     n2: FloatArray  # (F, 3) T x N1
     input_index: IntArray  # (M,) position of each input point in the fine sampling
+    points_mm: FloatArray  # (F, 3) the spline's points at the fine samples
 
     @property
     def length_mm(self) -> float:
@@ -56,10 +57,17 @@ class CurveCurvature:
 
         Raises ValueError outside [0, length_mm].
         """
+        return self._at(self.k1k2, arclength_mm)
+
+    def point_at(self, arclength_mm: ArrayLike) -> FloatArray:
+        """Points of the curve at arbitrary arc lengths, shape (..., 3), as :meth:`k1k2_at`."""
+        return self._at(self.points_mm, arclength_mm)
+
+    def _at(self, values: FloatArray, arclength_mm: ArrayLike) -> FloatArray:
         s = np.asarray(arclength_mm, dtype=np.float64)
         if np.any(s < 0.0) or np.any(s > self.length_mm) or not np.all(np.isfinite(s)):
             raise ValueError(f"arc lengths must lie in [0, {self.length_mm:.6g}] mm")
-        result: FloatArray = CubicSpline(self.arclength_mm, self.k1k2, axis=0)(s)
+        result: FloatArray = CubicSpline(self.arclength_mm, values, axis=0)(s)
         return result
 
 
@@ -152,7 +160,7 @@ def curvature_from_curve(points: ArrayLike, initial_n1: ArrayLike, *,
 
     k1k2 = np.column_stack([np.sum(kappa * n1, axis=1), np.sum(kappa * n2, axis=1)])
     return CurveCurvature(arclength_mm=s, k1k2=k1k2, tangent=t, n1=n1, n2=n2,
-                          input_index=input_index)
+                          input_index=input_index, points_mm=pos)
 
 
 def _householders(v: FloatArray) -> FloatArray:

@@ -134,3 +134,17 @@ def test_bad_curves_raise(fiber: FiberSpec) -> None:
     cc = curvature_from_curve(line, [0.0, 1.0, 0.0])
     with pytest.raises(ValueError, match="lie in"):
         cc.k1k2_at([301.0])
+
+
+def test_point_at_follows_the_helix_by_arc_length() -> None:
+    # 1 mm samples of an analytic helix; the spline's points at arc s are the helix's
+    # points at s to the spline's O(h^4 |x''''|) (kappa 0.04, h = 1: ~1e-7 mm).
+    s = np.arange(0.0, 101.0)
+    pts, _ = helix(0.04, 0.01, s)
+    curve = curvature_from_curve(posed(pts), [0.0, 0.0, 1.0])
+    at = np.linspace(0.0, 99.9, 37)
+    exact, _ = helix(0.04, 0.01, at)
+    np.testing.assert_allclose(curve.point_at(at), posed(exact), atol=1e-5)
+    np.testing.assert_allclose(curve.points_mm[curve.input_index], posed(pts), atol=1e-12)
+    with pytest.raises(ValueError, match="arc lengths"):
+        curve.point_at(101.0)
