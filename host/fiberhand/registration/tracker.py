@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 from numpy.typing import ArrayLike
 
@@ -73,7 +74,88 @@ class RegistrarCounters:
     relocks: int = 0
 
 
-class FiberRegistrar:
+Index = TypeVar("Index", int, float)
+
+
+class _WindowedTracker(Generic[Index]):
+    """The temporal state both registrars share: the previous start, its time, the resets.
+
+    Subclasses call :meth:`_begin_frame` before registering a frame (it
+    counts the frame and drops stale state) and :meth:`_end_frame` after.
+    ``Index`` is the start's unit: upsampled samples (int) or mm (float).
+    """
+
+    def __init__(self, search_range: tuple[Index, Index], window_half_width: Index,
+                 reset_gap_s: float) -> None:
+        if not window_half_width > 0:
+            raise ValueError(f"window_half_width must be positive, got {window_half_width}")
+        if not reset_gap_s > 0.0:
+            raise ValueError(f"reset_gap_s must be positive, got {reset_gap_s}")
+        self.search_range: tuple[Index, Index] = search_range
+        self.window_half_width: Index = window_half_width
+        self.reset_gap_s = float(reset_gap_s)
+        self.counters = RegistrarCounters()
+        self._prev_index: Index | None = None
+        self._prev_time_s = math.nan
+
+    @property
+    def previous_index(self) -> Index | None:
+        """The previous frame's best start, or None after a reset."""
+        return self._prev_index
+
+    def reset(self) -> None:
+        """Drop the temporal state; the next frame does a full search."""
+        self._prev_index = None
+        self._prev_time_s = math.nan
+
+    def next_window(self, timestamp_s: float) -> tuple[Index, Index] | None:
+        """The window the next frame at ``timestamp_s`` would search (None = full range).
+
+        Pure: does not change the state or the counters.
+        """
+        if self._prev_index is None:
+            return None
+        dt = timestamp_s - self._prev_time_s
+        if dt < 0.0 or dt > self.reset_gap_s:
+            return None
+        lo, hi = self.search_range
+        w = self.window_half_width
+        return max(lo, self._prev_index - w), min(hi, self._prev_index + w)
+
+    def _begin_frame(self, timestamp_s: float) -> tuple[bool, tuple[Index, Index] | None]:
+        """Count a frame, drop stale state; (False, None) for a non-finite time (a failure)."""
+        c = self.counters
+        c.frames += 1
+        t = float(timestamp_s)
+        if not math.isfinite(t):
+            self.reset()
+            c.failures += 1
+            return False, None
+        if self._prev_index is not None:
+            dt = t - self._prev_time_s
+            if dt < 0.0:
+                c.resets_time_backwards += 1
+                self.reset()
+            elif dt > self.reset_gap_s:
+                c.resets_gap += 1
+                self.reset()
+        window = self.next_window(t)
+        if window is None:
+            c.full_searches += 1
+        else:
+            c.windowed_searches += 1
+        return True, window
+
+    def _end_frame(self, ok: bool, start: Index, timestamp_s: float) -> None:
+        if ok:
+            self._prev_index = start
+            self._prev_time_s = float(timestamp_s)
+        else:
+            self.counters.failures += 1
+            self.reset()
+
+
+class FiberRegistrar(_WindowedTracker[int]):
     """Registers successive frames of one fiber, narrowing the search in time.
 
     With a previous successful result no more than ``reset_gap_s`` old, the
@@ -103,78 +185,30 @@ class FiberRegistrar:
             window_half_width = default_window_half_width(table.multiplier)
         if window_half_width < 1:
             raise ValueError(f"window_half_width must be >= 1, got {window_half_width}")
-        if not reset_gap_s > 0.0:
-            raise ValueError(f"reset_gap_s must be positive, got {reset_gap_s}")
+        super().__init__(table.search_range, int(window_half_width), reset_gap_s)
         self.table = table
-        self.window_half_width = int(window_half_width)
-        self.reset_gap_s = float(reset_gap_s)
         self.relock = bool(relock)
-        self.counters = RegistrarCounters()
-        self._prev_index: int | None = None
-        self._prev_time_s = math.nan
         self._since_check = 0
         self._misfit_level = math.nan
-
-    @property
-    def previous_index(self) -> int | None:
-        """The previous frame's best start index (upsampled), or None after a reset."""
-        return self._prev_index
 
     def reset(self) -> None:
         """Drop the temporal state; the next frame does a full search."""
-        self._prev_index = None
-        self._prev_time_s = math.nan
+        super().reset()
         self._since_check = 0
         self._misfit_level = math.nan
-
-    def next_window(self, timestamp_s: float) -> tuple[int, int] | None:
-        """The window the next frame at ``timestamp_s`` would search (None = full range).
-
-        Pure: does not change the state or the counters.
-        """
-        if self._prev_index is None:
-            return None
-        dt = timestamp_s - self._prev_time_s
-        if dt < 0.0 or dt > self.reset_gap_s:
-            return None
-        lo, hi = self.table.search_range
-        w = self.window_half_width
-        return max(lo, self._prev_index - w), min(hi, self._prev_index + w)
 
     def register(self, points: ArrayLike, timestamp_s: float) -> RegistrationResult:
         """Register one frame taken at ``timestamp_s`` (seconds, any epoch).
 
         Cost: one :func:`register_fiber` over the window or the full range.
         """
-        c = self.counters
-        c.frames += 1
-        t = float(timestamp_s)
-        if not math.isfinite(t):
-            self.reset()
-            c.failures += 1
+        timed, window = self._begin_frame(timestamp_s)
+        if not timed:
             return failed_result(f"timestamp {timestamp_s!r} is not finite")
-        if self._prev_index is not None:
-            dt = t - self._prev_time_s
-            if dt < 0.0:
-                c.resets_time_backwards += 1
-                self.reset()
-            elif dt > self.reset_gap_s:
-                c.resets_gap += 1
-                self.reset()
-        window = self.next_window(t)
-        if window is None:
-            c.full_searches += 1
-        else:
-            c.windowed_searches += 1
         result = register_fiber(points, self.table, window)
         if window is not None and result.ok and self.relock:
             result = self._checked(points, result)
-        if result.ok:
-            self._prev_index = result.start_index
-            self._prev_time_s = t
-        else:
-            c.failures += 1
-            self.reset()
+        self._end_frame(result.ok, result.start_index, timestamp_s)
         return result
 
     def _checked(self, points: ArrayLike, windowed: RegistrationResult) -> RegistrationResult:
@@ -200,3 +234,4 @@ class FiberRegistrar:
             self._misfit_level = full.ssr_mm2
             return full
         return windowed
+
