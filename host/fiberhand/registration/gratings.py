@@ -158,7 +158,7 @@ def _candidate_grid(points_mm: FloatArray, arclength_mm: FloatArray, lo_mm: floa
     return grid
 
 
-def _tunnel_points_and_range(tunnel: TunnelSpec | TunnelTable) -> tuple[FloatArray, float, float]:
+def tunnel_points_and_range(tunnel: TunnelSpec | TunnelTable) -> tuple[FloatArray, float, float]:
     """The 1 mm centerline and the start range in mm, from a spec or a (possibly aligned) table."""
     if isinstance(tunnel, TunnelTable):
         m = tunnel.multiplier
@@ -220,7 +220,7 @@ def register_gratings(
     if not (math.isfinite(margin_mm) and margin_mm >= 0.0):
         return _failed(f"margin_mm must be >= 0, got {margin_mm!r}")
 
-    points, lo, hi = _tunnel_points_and_range(tunnel)
+    points, lo, hi = tunnel_points_and_range(tunnel)
     if lo > hi:
         return _failed(f"empty search range ({lo:g}, {hi:g}) mm", (lo, hi))
     grid = _candidate_grid(points, fiber.grating_arclength_mm, lo, hi, float(step_mm),

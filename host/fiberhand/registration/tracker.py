@@ -34,8 +34,12 @@ from typing import Generic, TypeVar
 
 from numpy.typing import ArrayLike
 
+from fiberhand.glove import FiberSpec, TunnelSpec
+from fiberhand.registration.gratings import register_gratings, tunnel_points_and_range
+from fiberhand.registration.hub_shape import HubShape, failed_hub_shape, fiber_in_hub
 from fiberhand.registration.register import RegistrationResult, failed_result, register_fiber
 from fiberhand.registration.tables import TunnelTable
+from fiberhand.shape.curvature import curvature_from_wavelengths
 
 MAX_SLIDE_MM_PER_FRAME = 8.0
 RESET_GAP_S = 0.5  # paper: reset the temporal state after a timestamp gap > 0.5 s
@@ -235,3 +239,58 @@ class FiberRegistrar(_WindowedTracker[int]):
             return full
         return windowed
 
+
+class GratingRegistrar(_WindowedTracker[float]):
+    """Places successive frames of one fiber in the hub frame from its gratings, in time.
+
+    Per frame :func:`register_gratings` over the window ``[s_prev - w,
+    s_prev + w]`` mm (default ``w`` = :data:`MAX_SLIDE_MM_PER_FRAME`)
+    clipped to the digit's range, or the full range, then
+    :func:`fiber_in_hub`. The window and its resets are
+    :class:`FiberRegistrar`'s (gap > ``reset_gap_s``, time going backwards,
+    a failed frame, which includes a frame whose registration succeeded but
+    whose free part failed the lost-grating policy). ``counters.relock_*``
+    stay 0: there is no relock here.
+    """
+
+    def __init__(
+        self,
+        tunnel: TunnelSpec | TunnelTable,
+        fiber: FiberSpec,
+        window_half_width_mm: float = MAX_SLIDE_MM_PER_FRAME,
+        reset_gap_s: float = RESET_GAP_S,
+    ) -> None:
+        _, lo, hi = tunnel_points_and_range(tunnel)
+        super().__init__((lo, hi), float(window_half_width_mm), reset_gap_s)
+        self.tunnel = tunnel
+        self.fiber = fiber
+
+    def register(self, wavelengths_pm: ArrayLike, timestamp_s: float) -> HubShape:
+        """One frame of wavelengths (3, n_gratings) pm, NaN for a lost peak.
+
+        Bad wavelengths (wrong shape, +-inf, not pm) give a failed frame.
+        Cost: :func:`curvature_from_wavelengths`, then :meth:`register_curvature`.
+        """
+        try:
+            solved = curvature_from_wavelengths(wavelengths_pm, self.fiber)
+        except ValueError as exc:
+            timed, _ = self._begin_frame(timestamp_s)  # a bad time already counted the failure
+            if timed:
+                self._end_frame(False, math.nan, timestamp_s)
+            return failed_hub_shape(str(exc), self.fiber)
+        return self.register_curvature(solved.k1k2_per_mm, ~solved.missing, timestamp_s)
+
+    def register_curvature(self, k1k2: ArrayLike, valid: ArrayLike,
+                           timestamp_s: float) -> HubShape:
+        """One frame of per-grating curvature (n_gratings, 2) and its ``valid`` mask.
+
+        Cost: one :func:`register_gratings` (window or full range) and one
+        :func:`fiber_in_hub`.
+        """
+        timed, window = self._begin_frame(timestamp_s)
+        if not timed:
+            return failed_hub_shape(f"timestamp {timestamp_s!r} is not finite", self.fiber)
+        reg = register_gratings(k1k2, valid, self.fiber, self.tunnel, window=window)
+        result = fiber_in_hub(k1k2, valid, self.fiber, self.tunnel, reg)
+        self._end_frame(result.ok, result.start_index_mm, timestamp_s)
+        return result
