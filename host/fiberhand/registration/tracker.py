@@ -30,11 +30,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 from numpy.typing import ArrayLike
 
+from fiberhand.glove import FiberSpec, TunnelSpec
+from fiberhand.registration.gratings import register_gratings, tunnel_points_and_range
+from fiberhand.registration.hub_shape import HubShape, failed_hub_shape, fiber_in_hub
 from fiberhand.registration.register import RegistrationResult, failed_result, register_fiber
 from fiberhand.registration.tables import TunnelTable
+from fiberhand.shape.curvature import curvature_from_wavelengths
 
 MAX_SLIDE_MM_PER_FRAME = 8.0
 RESET_GAP_S = 0.5  # paper: reset the temporal state after a timestamp gap > 0.5 s
@@ -73,7 +78,88 @@ class RegistrarCounters:
     relocks: int = 0
 
 
-class FiberRegistrar:
+Index = TypeVar("Index", int, float)
+
+
+class _WindowedTracker(Generic[Index]):
+    """The temporal state both registrars share: the previous start, its time, the resets.
+
+    Subclasses call :meth:`_begin_frame` before registering a frame (it
+    counts the frame and drops stale state) and :meth:`_end_frame` after.
+    ``Index`` is the start's unit: upsampled samples (int) or mm (float).
+    """
+
+    def __init__(self, search_range: tuple[Index, Index], window_half_width: Index,
+                 reset_gap_s: float) -> None:
+        if not window_half_width > 0:
+            raise ValueError(f"window_half_width must be positive, got {window_half_width}")
+        if not reset_gap_s > 0.0:
+            raise ValueError(f"reset_gap_s must be positive, got {reset_gap_s}")
+        self.search_range: tuple[Index, Index] = search_range
+        self.window_half_width: Index = window_half_width
+        self.reset_gap_s = float(reset_gap_s)
+        self.counters = RegistrarCounters()
+        self._prev_index: Index | None = None
+        self._prev_time_s = math.nan
+
+    @property
+    def previous_index(self) -> Index | None:
+        """The previous frame's best start, or None after a reset."""
+        return self._prev_index
+
+    def reset(self) -> None:
+        """Drop the temporal state; the next frame does a full search."""
+        self._prev_index = None
+        self._prev_time_s = math.nan
+
+    def next_window(self, timestamp_s: float) -> tuple[Index, Index] | None:
+        """The window the next frame at ``timestamp_s`` would search (None = full range).
+
+        Pure: does not change the state or the counters.
+        """
+        if self._prev_index is None:
+            return None
+        dt = timestamp_s - self._prev_time_s
+        if dt < 0.0 or dt > self.reset_gap_s:
+            return None
+        lo, hi = self.search_range
+        w = self.window_half_width
+        return max(lo, self._prev_index - w), min(hi, self._prev_index + w)
+
+    def _begin_frame(self, timestamp_s: float) -> tuple[bool, tuple[Index, Index] | None]:
+        """Count a frame, drop stale state; (False, None) for a non-finite time (a failure)."""
+        c = self.counters
+        c.frames += 1
+        t = float(timestamp_s)
+        if not math.isfinite(t):
+            self.reset()
+            c.failures += 1
+            return False, None
+        if self._prev_index is not None:
+            dt = t - self._prev_time_s
+            if dt < 0.0:
+                c.resets_time_backwards += 1
+                self.reset()
+            elif dt > self.reset_gap_s:
+                c.resets_gap += 1
+                self.reset()
+        window = self.next_window(t)
+        if window is None:
+            c.full_searches += 1
+        else:
+            c.windowed_searches += 1
+        return True, window
+
+    def _end_frame(self, ok: bool, start: Index, timestamp_s: float) -> None:
+        if ok:
+            self._prev_index = start
+            self._prev_time_s = float(timestamp_s)
+        else:
+            self.counters.failures += 1
+            self.reset()
+
+
+class FiberRegistrar(_WindowedTracker[int]):
     """Registers successive frames of one fiber, narrowing the search in time.
 
     With a previous successful result no more than ``reset_gap_s`` old, the
@@ -103,78 +189,30 @@ class FiberRegistrar:
             window_half_width = default_window_half_width(table.multiplier)
         if window_half_width < 1:
             raise ValueError(f"window_half_width must be >= 1, got {window_half_width}")
-        if not reset_gap_s > 0.0:
-            raise ValueError(f"reset_gap_s must be positive, got {reset_gap_s}")
+        super().__init__(table.search_range, int(window_half_width), reset_gap_s)
         self.table = table
-        self.window_half_width = int(window_half_width)
-        self.reset_gap_s = float(reset_gap_s)
         self.relock = bool(relock)
-        self.counters = RegistrarCounters()
-        self._prev_index: int | None = None
-        self._prev_time_s = math.nan
         self._since_check = 0
         self._misfit_level = math.nan
-
-    @property
-    def previous_index(self) -> int | None:
-        """The previous frame's best start index (upsampled), or None after a reset."""
-        return self._prev_index
 
     def reset(self) -> None:
         """Drop the temporal state; the next frame does a full search."""
-        self._prev_index = None
-        self._prev_time_s = math.nan
+        super().reset()
         self._since_check = 0
         self._misfit_level = math.nan
-
-    def next_window(self, timestamp_s: float) -> tuple[int, int] | None:
-        """The window the next frame at ``timestamp_s`` would search (None = full range).
-
-        Pure: does not change the state or the counters.
-        """
-        if self._prev_index is None:
-            return None
-        dt = timestamp_s - self._prev_time_s
-        if dt < 0.0 or dt > self.reset_gap_s:
-            return None
-        lo, hi = self.table.search_range
-        w = self.window_half_width
-        return max(lo, self._prev_index - w), min(hi, self._prev_index + w)
 
     def register(self, points: ArrayLike, timestamp_s: float) -> RegistrationResult:
         """Register one frame taken at ``timestamp_s`` (seconds, any epoch).
 
         Cost: one :func:`register_fiber` over the window or the full range.
         """
-        c = self.counters
-        c.frames += 1
-        t = float(timestamp_s)
-        if not math.isfinite(t):
-            self.reset()
-            c.failures += 1
+        timed, window = self._begin_frame(timestamp_s)
+        if not timed:
             return failed_result(f"timestamp {timestamp_s!r} is not finite")
-        if self._prev_index is not None:
-            dt = t - self._prev_time_s
-            if dt < 0.0:
-                c.resets_time_backwards += 1
-                self.reset()
-            elif dt > self.reset_gap_s:
-                c.resets_gap += 1
-                self.reset()
-        window = self.next_window(t)
-        if window is None:
-            c.full_searches += 1
-        else:
-            c.windowed_searches += 1
         result = register_fiber(points, self.table, window)
         if window is not None and result.ok and self.relock:
             result = self._checked(points, result)
-        if result.ok:
-            self._prev_index = result.start_index
-            self._prev_time_s = t
-        else:
-            c.failures += 1
-            self.reset()
+        self._end_frame(result.ok, result.start_index, timestamp_s)
         return result
 
     def _checked(self, points: ArrayLike, windowed: RegistrationResult) -> RegistrationResult:
@@ -200,3 +238,59 @@ class FiberRegistrar:
             self._misfit_level = full.ssr_mm2
             return full
         return windowed
+
+
+class GratingRegistrar(_WindowedTracker[float]):
+    """Places successive frames of one fiber in the hub frame from its gratings, in time.
+
+    Per frame :func:`register_gratings` over the window ``[s_prev - w,
+    s_prev + w]`` mm (default ``w`` = :data:`MAX_SLIDE_MM_PER_FRAME`)
+    clipped to the digit's range, or the full range, then
+    :func:`fiber_in_hub`. The window and its resets are
+    :class:`FiberRegistrar`'s (gap > ``reset_gap_s``, time going backwards,
+    a failed frame, which includes a frame whose registration succeeded but
+    whose free part failed the lost-grating policy). ``counters.relock_*``
+    stay 0: there is no relock here.
+    """
+
+    def __init__(
+        self,
+        tunnel: TunnelSpec | TunnelTable,
+        fiber: FiberSpec,
+        window_half_width_mm: float = MAX_SLIDE_MM_PER_FRAME,
+        reset_gap_s: float = RESET_GAP_S,
+    ) -> None:
+        _, lo, hi = tunnel_points_and_range(tunnel)
+        super().__init__((lo, hi), float(window_half_width_mm), reset_gap_s)
+        self.tunnel = tunnel
+        self.fiber = fiber
+
+    def register(self, wavelengths_pm: ArrayLike, timestamp_s: float) -> HubShape:
+        """One frame of wavelengths (3, n_gratings) pm, NaN for a lost peak.
+
+        Bad wavelengths (wrong shape, +-inf, not pm) give a failed frame.
+        Cost: :func:`curvature_from_wavelengths`, then :meth:`register_curvature`.
+        """
+        try:
+            solved = curvature_from_wavelengths(wavelengths_pm, self.fiber)
+        except ValueError as exc:
+            timed, _ = self._begin_frame(timestamp_s)  # a bad time already counted the failure
+            if timed:
+                self._end_frame(False, math.nan, timestamp_s)
+            return failed_hub_shape(str(exc), self.fiber)
+        return self.register_curvature(solved.k1k2_per_mm, ~solved.missing, timestamp_s)
+
+    def register_curvature(self, k1k2: ArrayLike, valid: ArrayLike,
+                           timestamp_s: float) -> HubShape:
+        """One frame of per-grating curvature (n_gratings, 2) and its ``valid`` mask.
+
+        Cost: one :func:`register_gratings` (window or full range) and one
+        :func:`fiber_in_hub`.
+        """
+        timed, window = self._begin_frame(timestamp_s)
+        if not timed:
+            return failed_hub_shape(f"timestamp {timestamp_s!r} is not finite", self.fiber)
+        reg = register_gratings(k1k2, valid, self.fiber, self.tunnel, window=window)
+        result = fiber_in_hub(k1k2, valid, self.fiber, self.tunnel, reg)
+        self._end_frame(result.ok, result.start_index_mm, timestamp_s)
+        return result
