@@ -338,8 +338,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_budget(args: argparse.Namespace) -> int:
     from fiberhand.budget import BudgetConfig
     from fiberhand.budget.output import write_budget
+
     config = BudgetConfig(_checked_motion_files(args), args.subjects, args.seed, args.max_seconds,
-                          relock=not args.no_relock)
+                          relock=not args.no_relock, method=args.method)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         probe = args.out / ".write-test"
@@ -623,6 +624,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0, help="dataset seed (0)")
     b.add_argument("--max-seconds", type=positive_seconds, default=None, metavar="S",
                    help="cut every recording to S seconds (quick runs)")
+    b.add_argument("--method", choices=("paper", "fiberhand"), default="paper",
+                   help="stage 1: the paper's Algorithm 1 on the reconstructed shape (default) "
+                        "or ours, registration in the gratings' own domain")
     b.add_argument("--no-relock", action="store_true",
                    help="registration without the wrong-minimum relock (the paper's tracker)")
     b.add_argument("--workers", type=positive_int, default=None,

@@ -144,7 +144,7 @@ def budget_dict(run: BudgetRun, route: Mapping[str, Any] | None = None) -> dict[
         "config": {"subjects": cfg.n_subjects, "seed": cfg.seed,
                    "motion_files": [p.name for p in cfg.motion_files],
                    "max_seconds": cfg.max_seconds, "multiplier": cfg.multiplier,
-                   "relock": cfg.relock,
+                   "relock": cfg.relock, "method": cfg.method,
                    "worlds": [w.name for w in run.worlds]},
         "sources": {}, "mocap_reference": {},
     }
@@ -230,7 +230,8 @@ def budget_text(b: Mapping[str, Any]) -> str:
     what each source adds, the mocap reference, the tracker and the route."""
     cfg = b["config"]
     lines = [f"fiberhand error budget: {cfg['subjects']} subject(s), seed {cfg['seed']}, "
-             f"tables x{cfg['multiplier']}, relock {'on' if cfg['relock'] else 'off'}"
+             f"tables x{cfg['multiplier']}, relock {'on' if cfg['relock'] else 'off'}, "
+             f"method {cfg['method']}"
              + (f", recordings cut to {cfg['max_seconds']:g} s" if cfg["max_seconds"] else ""),
              ""]
     for name in ("clean", "default", "sensing_floor"):

@@ -47,7 +47,7 @@ from fiberhand.handmodel import HandShape, scale_hand
 from fiberhand.parallel import advancer, run_tasks
 from fiberhand.recording import Session, read_session
 from fiberhand.reference import calibrate_placement, register_session, solve_session
-from fiberhand.reference.session import RegisteredSession, ShapeSource
+from fiberhand.reference.session import RegisteredSession, RegistrationMethod, ShapeSource
 from fiberhand.registration import FiberRegistrar, TunnelTable, build_tunnel_tables
 from fiberhand.shape.bishop import integrate_bishop
 from fiberhand.shape.forward import curvature_from_curve
@@ -79,7 +79,10 @@ TRUE_CURVATURE_STEP_MM = 0.25
 class BudgetConfig:
     """What the budget simulates: ``n_subjects`` subjects (ANSUR, seeded), one don each,
     the range of motion and the manipulation phase (``motion_files``), every recording
-    cut to ``max_seconds`` if given. ``relock``: the registration's wrong-minimum check."""
+    cut to ``max_seconds`` if given. ``relock``: the registration's wrong-minimum check;
+    ``method``: stage 1's (`reference.register_session`). The sensing floor keeps the
+    paper method: it integrates the true curvature into a local shape, which only
+    Algorithm 1 takes."""
 
     motion_files: tuple[Path, ...] = field(default_factory=lambda: tuple(default_motion_files()))
     n_subjects: int = 1
@@ -87,6 +90,7 @@ class BudgetConfig:
     max_seconds: float | None = None
     multiplier: int = 3
     relock: bool = True
+    method: RegistrationMethod = "paper"
 
     def dataset(self, world: World) -> DatasetConfig:
         return DatasetConfig(self.motion_files, self.n_subjects, 1, self.seed, world.model,
@@ -292,9 +296,9 @@ def analyse_world(out: Path, config: BudgetConfig, glove: Glove, world: World,
         for p, s in sessions.items():
             shapes = (true_curvature_shapes(s, glove.fiber.n_points, spacing)
                       if world.dense_truth else None)
-            registered[p] = register_session(s, glove.fiber, tables, advancer(),
-                                             shapes=shapes, keep_stages=True,
-                                             relock=config.relock)
+            registered[p] = register_session(
+                s, glove.fiber, tables, advancer(), shapes=shapes, keep_stages=True,
+                relock=config.relock, method="paper" if world.dense_truth else config.method)
         placement = calibrate_placement(registered["range_of_motion"], model_shape,
                                         glove.hub.placement)
         # The true fibers' IK only where the geometry differs from clean's (World).

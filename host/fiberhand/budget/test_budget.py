@@ -101,3 +101,23 @@ def test_cli_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str
                                argv: list[str], message: str) -> None:
     assert main(["budget", "--out", str(tmp_path), "--quiet", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_grating_method_slides_less_than_the_papers(tmp_path: Path) -> None:
+    """``method="fiberhand"`` runs stage 1 in the gratings' domain: in the clean world its
+    slide along the tunnel is far below Algorithm 1's (registration README: 0.02 against
+    1.3 mm mean); the sensing floor keeps the paper method."""
+    import dataclasses
+
+    worlds = tuple(w for w in budget_worlds() if w.name in ("clean", "sensing_floor"))
+    slides = {}
+    for method in ("paper", "fiberhand"):
+        config = dataclasses.replace(SHORT, method=method)
+        _, files = write_budget(tmp_path / method, config, workers=1, worlds=worlds)
+        b = json.loads(files[0].read_text())
+        assert b["config"]["method"] == method
+        slides[method] = b["clean"]["range_of_motion"]["registration"]["slide_mm"]["all"]["mean"]
+        floor = b["sensing_floor"]["range_of_motion"]["registration"]["slide_mm"]["all"]["mean"]
+        slides[f"{method}_floor"] = floor
+    assert slides["fiberhand"] < 0.1 < slides["paper"]
+    assert slides["fiberhand_floor"] == slides["paper_floor"]

@@ -21,6 +21,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +33,12 @@ from fiberhand.ik import solve_frame
 from fiberhand.ik.selfcal import self_calibrate
 from fiberhand.parallel import report
 from fiberhand.recording import Session
-from fiberhand.registration import FiberRegistrar, RegistrarCounters, TunnelTable
+from fiberhand.registration import (
+    FiberRegistrar,
+    GratingRegistrar,
+    RegistrarCounters,
+    TunnelTable,
+)
 from fiberhand.shape import reconstruct_shape
 
 FloatArray = NDArray[np.float64]
@@ -106,17 +112,35 @@ def wavelength_shapes(session: Session, fiber: FiberSpec) -> ShapeSource:
     return shape_of
 
 
+#: How stage 1 places a fiber in the hub: "paper" (the shape reconstructed from the
+#: gratings, then Algorithm 1, `FiberRegistrar`) or "fiberhand" (the slide found in the
+#: gratings' own domain and the fiber built in the hub frame on the tunnel,
+#: `GratingRegistrar`; registration/README.md).
+RegistrationMethod = Literal["paper", "fiberhand"]
+METHODS: tuple[RegistrationMethod, ...] = ("paper", "fiberhand")
+
+
 def register_session(session: Session, fiber: FiberSpec, tables: Mapping[str, TunnelTable],
                      progress: ProgressFn | None = None, *,
                      shapes: ShapeSource | None = None, keep_stages: bool = False,
-                     relock: bool = False) -> RegisteredSession:
+                     relock: bool = False,
+                     method: RegistrationMethod = "paper") -> RegisteredSession:
     """Stage 1 over every glove frame of ``session``. Cost: ~0.3 ms reconstruction and
-    ~0.5 ms registration per fiber and frame.
+    ~0.5 ms registration per fiber and frame (paper); ~0.7 ms (fiberhand).
 
     ``shapes``: where each fiber frame's shape comes from (default
-    `wavelength_shapes`; the error budget swaps in the true curvature).
-    ``relock``: the registrars' wrong-minimum check (`FiberRegistrar`).
+    `wavelength_shapes`; the error budget swaps in the true curvature); the paper
+    method's only, since the other never reconstructs a local shape.
+    ``relock``: the registrars' wrong-minimum check (`FiberRegistrar`; the paper
+    method's only). With ``keep_stages`` and "fiberhand" the kept shape is the
+    hub-frame fiber itself, with an identity transform.
     """
+    if method not in METHODS:
+        raise ValueError(f"registration method {method!r}: expected one of {', '.join(METHODS)}")
+    if method == "fiberhand" and shapes is not None:
+        raise ValueError("a shape source replaces the paper method's reconstruction only")
+    if method == "fiberhand":
+        return _register_in_gratings(session, fiber, tables, progress, keep_stages)
     started = time.perf_counter()
     shape_of = shapes if shapes is not None else wavelength_shapes(session, fiber)
     frames = np.flatnonzero(session.has_wavelengths)
@@ -148,6 +172,42 @@ def register_session(session: Session, fiber: FiberSpec, tables: Mapping[str, Tu
                     stages.translation_mm[g, i] = result.translation_mm
         report(progress, g + 1, n_g)
     return RegisteredSession(session.t_ns[frames], fibers, ok, start, shape_failed,
+                             time.perf_counter() - started, stages,
+                             {d: r.counters for d, r in registrars.items()})
+
+
+def _register_in_gratings(session: Session, fiber: FiberSpec,
+                          tables: Mapping[str, TunnelTable], progress: ProgressFn | None,
+                          keep_stages: bool) -> RegisteredSession:
+    """`register_session`'s "fiberhand" method: each digit's `GratingRegistrar`."""
+    started = time.perf_counter()
+    frames = np.flatnonzero(session.has_wavelengths)
+    n_g, n = frames.size, fiber.n_points
+    fibers = np.full((n_g, len(DIGITS), n, 3), np.nan)
+    ok = np.zeros((n_g, len(DIGITS)), dtype=bool)
+    start = np.full((n_g, len(DIGITS)), np.nan)
+    stages = RegistrationStages(np.full((n_g, len(DIGITS), n, 3), np.nan),
+                                np.full((n_g, len(DIGITS), 3, 3), np.nan),
+                                np.full((n_g, len(DIGITS), 3), np.nan)) if keep_stages else None
+    registrars = {d: GratingRegistrar(tables[d], fiber) for d in DIGITS}
+    for g, k in enumerate(frames):
+        t_s = float(session.t_ns[k]) / 1e9
+        for i, digit in enumerate(DIGITS):
+            if not session.wavelengths_present[k, i]:
+                registrars[digit].reset()
+                continue
+            wl = np.where(session.valid[k, i], session.wavelengths_pm[k, i], np.nan)
+            result = registrars[digit].register(wl.T, t_s)
+            if result.ok:
+                fibers[g, i], ok[g, i] = result.fiber_hub_mm, True
+                start[g, i] = result.start_index_mm
+                if stages is not None:
+                    stages.shapes_mm[g, i] = result.fiber_hub_mm
+                    stages.rotation[g, i] = np.eye(3)
+                    stages.translation_mm[g, i] = 0.0
+        report(progress, g + 1, n_g)
+    return RegisteredSession(session.t_ns[frames], fibers, ok, start,
+                             np.zeros((n_g, len(DIGITS)), dtype=bool),
                              time.perf_counter() - started, stages,
                              {d: r.counters for d, r in registrars.items()})
 

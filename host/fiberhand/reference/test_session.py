@@ -14,7 +14,7 @@ from fiberhand.reference import (
     register_session,
     solve_session,
 )
-from fiberhand.registration import FiberRegistrar, build_tunnel_tables
+from fiberhand.registration import FiberRegistrar, GratingRegistrar, build_tunnel_tables
 from fiberhand.shape import reconstruct_shape
 from fiberhand.simulator._synthetic import short_session
 from fiberhand.simulator.sensor import ErrorModel, session_state
@@ -67,3 +67,22 @@ def test_self_calibration_needs_frames_with_three_fibers(tmp_path: Path) -> None
                             reg.start_index_mm, reg.shape_failed, 0.0)
     with pytest.raises(ValueError, match="3 registered fibers"):
         calibrate_placement(few, subject.model_shape, GLOVE.hub.placement)
+
+
+def test_the_grating_method_finds_the_true_tunnel_starts(tmp_path: Path) -> None:
+    """method="fiberhand" is each digit's GratingRegistrar, frame by frame; on a clean
+    recording its starts are the simulator's true ones (0.017 mm mean in the
+    registration README's study)."""
+    _, s = short_session(tmp_path / "s.mcap", ErrorModel.clean(), seconds=0.5)
+    reg = register_session(s, GLOVE.fiber, TABLES, method="fiberhand")
+    frames = np.flatnonzero(s.has_wavelengths)
+    assert reg.ok.all() and not reg.shape_failed.any()
+    np.testing.assert_allclose(reg.start_index_mm, s.tunnel_start_index[frames], atol=0.2)
+    registrars = {d: GratingRegistrar(TABLES[d], GLOVE.fiber) for d in DIGITS}
+    for g, k in enumerate(frames):
+        for i, d in enumerate(DIGITS):
+            wl = np.where(s.valid[k, i], s.wavelengths_pm[k, i], np.nan)
+            r = registrars[d].register(wl.T, s.t_ns[k] / 1e9)
+            np.testing.assert_array_equal(reg.fibers_mm[g, i], r.fiber_hub_mm)
+    with pytest.raises(ValueError, match="expected one of paper, fiberhand"):
+        register_session(s, GLOVE.fiber, TABLES, method="grating")  # type: ignore[arg-type]
