@@ -6,6 +6,7 @@ surfaces in, a centerline out). A discretised Euler elastica:
     E = sum_i EI/2 kappa_i^2 ds                     bending (kappa_i: below)
       + sum_i EA/2 (|x_{i+1} - x_i| - ds)^2 / ds    axial (the tube does not stretch)
       + sum_j k_loop/2 (dist(loop_j, rod) - play)_+^2   fabric loops
+      + sum_j k_wall/2 (dist(wall_j, rod) - play_b)_+^2 the hub bore's wall
       + sum_i k_skin/2 depth_i^2 ds                 unilateral skin contact
 
 with kappa_i = |x_{i-1} - 2 x_i + x_{i+1}| / ds^2, over the N - 1 free
@@ -14,6 +15,10 @@ clamped: node 0 and a ghost node ds behind it along the start direction
 (the fingertip fixture), node N and a ghost ds past it along the end
 direction (the hub tunnel). The length is free because the fiber slides
 through the tunnel (its natural boundary condition: no axial force there).
+The wall points are the bore's centerline sampled where the rod runs
+inside the hub: each holds the rod's nearest point within the bore's
+radial play of the centerline (the tube tilts in its bore; a stiff
+unilateral spring beyond the play, the same term as a loop's).
 
 `solve_rod` is Levenberg-Marquardt on these residuals with the analytic
 Jacobian (n = 3 (N - 1) + 1 unknowns; banded normal equations bordered by
@@ -96,6 +101,17 @@ LOOP_PLAY_MM = 0.3
 #: tent of the fabric lifted at a 2.5 mm loop over about 10 mm:
 #: k = 2 pi T / ln(10 / 2.5) = 0.11 N/mm.
 LOOP_STIFFNESS_N_PER_MM = 0.11
+#: Diameter of the hub's tunnel bores (mm): the glove design's "1 mm bores for
+#: the 0.4 mm nitinol tube" (tools/glove_design/make_glove_v1.py, the outlet's
+#: comment; its tunnels are kept 1.2 mm apart for it).
+HUB_BORE_DIAMETER_MM = 1.0
+#: Radial play of the tube's axis in a hub bore (mm): (bore - tube OD) / 2 = 0.3.
+BORE_PLAY_MM = 0.5 * (HUB_BORE_DIAMETER_MM - TUBE_OD_MM)
+#: Stiffness of the bore's wall beyond the play (N/mm per wall point), a
+#: penalty (the printed hub is treated as rigid): a contact force of 2 N (a
+#: bending moment EI kappa = 6.5 N mm at 0.1 1/mm over a lever of about 3 mm)
+#: enters the wall by 2 um.
+BORE_WALL_N_PER_MM = 1000.0
 #: Skin contact penalty (N/mm^2, per mm of rod): stiff enough that a contact
 #: load of 0.1 N/mm sinks 1 um; the dorsal skin over bone is treated as
 #: rigid (README.md).
@@ -248,8 +264,10 @@ class RodProblem:
     """A rod clamped at ``start`` (leaving along ``start_dir``) and ``end`` (along ``end_dir``).
 
     loops (m, 3): loop centres the rod must pass through (within play, then
-    a spring); skin: the surface it may not enter. Stiffnesses default to the
-    module's physical constants.
+    a spring); walls (k, 3): points of a bore's centerline the rod must pass
+    within ``wall_play_mm`` of (then a stiff spring: the bore's wall); skin:
+    the surface it may not enter. Stiffnesses default to the module's
+    physical constants.
     """
 
     start: FloatArray
@@ -263,6 +281,12 @@ class RodProblem:
     loop_play_mm: float = LOOP_PLAY_MM
     loop_n_per_mm: float = LOOP_STIFFNESS_N_PER_MM
     skin_n_per_mm2: float = SKIN_STIFFNESS_N_PER_MM2
+    walls: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    wall_play_mm: float = BORE_PLAY_MM
+    wall_n_per_mm: float = BORE_WALL_N_PER_MM
+    # Softplus smoothing of the wall (mm, numerical; 0: the hard (dist - play)_+ of a loop).
+    # Tried at 0.01-0.02 mm against the ROM's stalled fist solves: no more robust (README.md).
+    wall_smoothing_mm: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -329,7 +353,8 @@ class _State:
     w_b: float
     r: FloatArray
     unit: FloatArray  # (N, 3) segment directions
-    loops: list[tuple[int, float, FloatArray]]  # nearest segment, its parameter, d r_loop / d q
+    # Pulled loops and walls: residual block, nearest segment, its parameter, d r / d q.
+    loops: list[tuple[int, int, float, FloatArray]]
     depth: FloatArray  # (N - 1,) at the free nodes
     dgrad: FloatArray  # (N - 1, 3)
     w_c: float
@@ -339,10 +364,10 @@ class _Rod:
     """Residuals r(z), Jacobian and normal equations of one problem; z = (free nodes, length).
 
     Residual rows: bending 3 (N + 1) (end node a, inner nodes 1..N-1, end
-    node b), axial N, loops 3 m, skin N - 1. Clamps: the curvature at an end
-    node is that of the rod continued by its reflection across the clamp's
-    line (the second-order clamp condition), 2 (I - t t^T)(x_1 - x_0) / ds^2,
-    with half weight (trapezoid rule).
+    node b), axial N, loops then walls 3 (m + k), skin N - 1. Clamps: the
+    curvature at an end node is that of the rod continued by its reflection
+    across the clamp's line (the second-order clamp condition),
+    2 (I - t t^T)(x_1 - x_0) / ds^2, with half weight (trapezoid rule).
     """
 
     def __init__(self, problem: RodProblem, n_segments: int, length0: float) -> None:
@@ -351,6 +376,13 @@ class _Rod:
         # Axial weight from the starting segment length: a penalty weight, held fixed.
         self.w_axial = float(np.sqrt(problem.axial_n / (length0 / n_segments)))
         self.w_loop = float(np.sqrt(problem.loop_n_per_mm))
+        # Loops and wall points alike: centre, play and weight of each.
+        m, k = problem.loops.shape[0], problem.walls.shape[0]
+        self.centres = np.vstack([problem.loops, problem.walls]) if k else problem.loops
+        self.n_centres = m + k
+        self.plays = [problem.loop_play_mm] * m + [problem.wall_play_mm] * k
+        self.weights = [self.w_loop] * m + [float(np.sqrt(problem.wall_n_per_mm))] * k
+        self.smoothing = [0.0] * m + [problem.wall_smoothing_mm] * k
         ta, tb = problem.start_dir, problem.end_dir
         self.perp_a = np.sqrt(2.0) * (_EYE3 - ta[:, None] * ta[None, :])
         self.perp_b = np.sqrt(2.0) * (_EYE3 - tb[:, None] * tb[None, :])
@@ -366,7 +398,7 @@ class _Rod:
     def evaluate(self, z: FloatArray) -> _State:
         p, n = self.p, self.n
         nb = 3 * (n + 1)
-        n_loops = p.loops.shape[0]
+        n_loops = self.n_centres
         ds = float(z[-1]) / n
         x = self.nodes(z)
         w_b = math.sqrt(p.bending_n_mm2 / ds**3)
@@ -382,30 +414,47 @@ class _Rod:
         # Loops: nearest point of the polyline to each loop centre (all loops at once).
         r_loop = r[nb + n : nb + n + 3 * n_loops]
         r_loop[:] = 0.0
-        loops: list[tuple[int, float, FloatArray]] = []
+        loops: list[tuple[int, int, float, FloatArray]] = []
         if n_loops:
-            c = p.loops[:, None, :]
+            c = self.centres[:, None, :]
             u = np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len**2
             u = np.minimum(np.maximum(u, 0.0), 1.0)
             q = x[:-1] + u[..., None] * seg - c
             dist2 = np.einsum("mij,mij->mi", q, q)
             for j, i in enumerate(np.argmin(dist2, axis=1).tolist()):
                 de = math.sqrt(dist2[j, i])
-                if de > p.loop_play_mm:
+                play, sm = self.plays[j], self.smoothing[j]
+                if sm > 0.0 and de > play - SKIN_SMOOTHING_FLOOR * sm and de > 0.0:
+                    # A wall: softplus of the distance beyond the play (as the skin).
+                    w = self.weights[j]
+                    tw = (de - play) / sm
+                    h = sm * math.log1p(math.exp(tw)) if tw < 30.0 else de - play
+                    dh = 0.5 * (1.0 + math.tanh(0.5 * tw))
+                    e = [v / de for v in q[j, i].tolist()]
+                    f = w * h
+                    r_loop[3 * j : 3 * j + 3] = [f * v for v in e]
+                    g = h / de
+                    # w (h' e e^T + h / d (I - e e^T))
+                    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                    ee = [ea * eb for ea in e for eb in e]
+                    dr = np.array(
+                        [w * (dh * v + g * (d - v)) for v, d in zip(ee, eye, strict=True)]
+                    )
+                    loops.append((j, i, float(u[j, i]), dr.reshape(3, 3)))
+                elif sm == 0.0 and de > play:
                     # 3-vectors in Python floats: the same IEEE operations as numpy's
                     # elementwise ones, without their per-call cost.
+                    w = self.weights[j]
                     e = [v / de for v in q[j, i].tolist()]
-                    f = self.w_loop * (de - p.loop_play_mm)
+                    f = w * (de - play)
                     r_loop[3 * j : 3 * j + 3] = [f * v for v in e]
-                    g = (de - p.loop_play_mm) / de
+                    g = (de - play) / de
                     # w (e e^T + g (I - e e^T))
-                    w, eye = self.w_loop, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
                     ee = [ea * eb for ea in e for eb in e]
                     dr = np.array([w * (v + g * (d - v)) for v, d in zip(ee, eye, strict=True)])
-                    dr = dr.reshape(3, 3)
-                else:
-                    dr = np.zeros((3, 3))
-                loops.append((i, float(u[j, i]), dr))
+                    # Within the play the block is zero: only pulled ones are kept.
+                    loops.append((j, i, float(u[j, i]), dr.reshape(3, 3)))
         signed, sgrad = p.skin.depth(x[1:-1], -SKIN_SMOOTHING_FLOOR * SKIN_SMOOTHING_MM)
         # Softplus of the signed depth: the contact force sets in over about
         # SKIN_SMOOTHING_MM instead of at once, so the Gauss-Newton model sees the
@@ -421,7 +470,7 @@ class _Rod:
         """d r / d length (into ``out`` when given)."""
         n = self.n
         nb = 3 * (n + 1)
-        r0 = nb + n + 3 * self.p.loops.shape[0]
+        r0 = nb + n + 3 * self.n_centres
         col = np.empty(s.r.size) if out is None else out
         col[:nb] = -1.5 / length * s.r[:nb]
         col[nb : nb + n] = -self.w_axial / n
@@ -444,11 +493,11 @@ class _Rod:
         jm[rows[1:, None], 3 * np.arange(n - 1)[:, None] + cols] = -wu[1:]
         jm[rows[:-1, None], 3 * np.arange(n - 1)[:, None] + cols] = wu[:-1]
         r0 = nb + n
-        for j, (i, u, dr) in enumerate(s.loops):
+        for j, i, u, dr in s.loops:
             for node, wgt in ((i, 1.0 - u), (i + 1, u)):
                 if 1 <= node <= n - 1:
                     jm[r0 + 3 * j : r0 + 3 * j + 3, 3 * (node - 1) : 3 * node] += wgt * dr
-        r0 += 3 * len(s.loops)
+        r0 += 3 * self.n_centres
         act = np.flatnonzero(s.depth > 0.0)
         jm[r0 + act[:, None], 3 * act[:, None] + cols] = s.w_c * s.dgrad[act]
         jm[:, nf] = self._length_column(s, length)
@@ -475,13 +524,13 @@ class _Rod:
         va = vs[:, nb : nb + n, None] * (self.w_axial * s.unit)
         out += va[:, :-1] - va[:, 1:]
         r0 = nb + n
-        for j, (i, u, dr) in enumerate(s.loops):
+        for j, i, u, dr in s.loops:
             vl = vs[:, r0 + 3 * j : r0 + 3 * j + 3] @ dr  # (k, 3): dr^T v for each vector
             lo, hi = max(i, 1), min(i + 1, n - 1)  # the segment's free end nodes
             if lo <= hi:
                 wgt = np.array([1.0 - u, u])[lo - i : hi - i + 1]
                 out[:, lo - 1 : hi] += wgt[:, None] * vl[:, None, :]
-        r0 += 3 * len(s.loops)
+        r0 += 3 * self.n_centres
         out += (s.w_c * vs[:, r0:])[:, :, None] * s.dgrad
         return out.reshape(v.shape[:-1] + (3 * (n - 1),))
 
@@ -511,7 +560,7 @@ class _Rod:
         uu = self.w_axial**2 * (s.unit[:, :, None] * s.unit[:, None, :])
         b0 += uu[1:] + uu[:-1]
         b1 -= uu[1:-1]
-        for i, u, dr in s.loops:
+        for _, i, u, dr in s.loops:
             m = dr.T @ dr
             lo, hi = max(i, 1), min(i + 1, n - 1)  # the segment's free end nodes
             if lo <= hi:

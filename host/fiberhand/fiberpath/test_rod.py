@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import pytest
 
 from fiberhand.fiberpath.bend import circumradius_mm
 from fiberhand.fiberpath.rod import (
@@ -97,6 +100,104 @@ def test_normal_equations_and_gradient_are_exact() -> None:
             assert abs(ab[8 + i - j, j] - a[i, j]) < 1e-9 * np.abs(a).max()
     assert np.allclose(b, jm[:, :-1].T @ jm[:, -1]) and np.isclose(c, jm[:, -1] @ jm[:, -1])
     assert np.allclose(grad, jm.T @ s.r)
+
+    def energy(zz: np.ndarray) -> float:
+        r = rod.evaluate(zz).r
+        return 0.5 * float(r @ r)
+
+    fd = np.array([(energy(z + e) - energy(z - e)) / 2e-6 for e in np.eye(z.size) * 1e-6])
+    assert np.abs(fd - grad).max() < 1e-4 * np.abs(grad).max()
+
+
+def bore_problem(offset: float, free: float = 40.0, bore: float = 12.0) -> RodProblem:
+    """A straight bore along +x from its mouth at the origin, the rod clamped ``bore`` mm in
+    on its axis; the other clamp ``free`` mm outside, ``offset`` mm sideways (y), along x."""
+    walls = np.outer(np.arange(0.0, bore, 1.0), X)  # wall points every 1 mm, mouth to clamp
+    return RodProblem(np.array([-free, offset, 0.0]), X, bore * X, X, walls=walls)
+
+
+def gap_beam(offset: float, gap: float, free: float, bore: float, ei: float):
+    """Linear beam theory: clamped at (-free, offset) and (bore, 0), both along x, resting at
+    x = 0 on the bore's mouth edge at y = gap (a point support: deflection, slope and moment
+    continuous). Returns y(x) for x in [-free, bore] and the support's force (N)."""
+    # y = sum c_k x^k on each span; unknowns c (span 1: 0..3, span 2: 4..7).
+    def row(x: float, der: int, span: int) -> np.ndarray:
+        r = np.zeros(8)
+        for k in range(der, 4):
+            r[4 * span + k] = np.prod(np.arange(k - der + 1, k + 1)) * x ** (k - der)
+        return r
+
+    a = np.array([row(-free, 0, 0), row(-free, 1, 0), row(0, 0, 0), row(0, 0, 1),
+                  row(bore, 0, 1), row(bore, 1, 1), row(0, 1, 0) - row(0, 1, 1),
+                  row(0, 2, 0) - row(0, 2, 1)])
+    c = np.linalg.solve(a, np.array([offset, 0, gap, gap, 0, 0, 0, 0]))
+
+    def y(x: np.ndarray) -> np.ndarray:
+        p = np.where(x < 0.0, 0, 1)[:, None] * 4 + np.arange(4)
+        return np.sum(c[p] * x[:, None] ** np.arange(4), axis=1)
+
+    # The shear EI y''' jumps at the support by the contact force.
+    return y, ei * 6.0 * abs(c[3] - c[7])
+
+
+def test_rod_without_sideways_load_stays_on_the_bore_axis() -> None:
+    s = solve_rod(bore_problem(0.0), 52)
+    assert s.converged
+    assert np.abs(s.nodes[:, 1:]).max() < 1e-9
+    assert abs(s.length_mm - 52.0) < 1e-6
+
+
+def test_rod_forced_sideways_tilts_in_the_bore_as_beam_theory_says() -> None:
+    """A clamp 3 mm sideways 40 mm outside the mouth: without the wall the rod would cross
+    the mouth 0.41 mm off the axis; with it, it rests on the mouth's edge (0.3 mm, the play)
+    and tilts there, as a two-span beam on a point support (linear theory: slopes up to 0.1).
+    Its curvature is continuous at the mouth (no clamp's jump), no node leaves the play by
+    more than the wall's compliance (force / stiffness), and it stays off the far wall."""
+    offset, free, bore = 3.0, 40.0, 12.0
+    p = bore_problem(offset, free, bore)
+    s = solve_rod(p, 104, tol_mm=1e-7, tol_energy=0.0)
+    assert s.converged
+    y, force = gap_beam(offset, p.wall_play_mm, free, bore, p.bending_n_mm2)
+    x = s.nodes[:, 0]
+    assert np.abs(s.nodes[:, 1] - y(x)).max() < 0.02  # geometric nonlinearity: about 1 %
+    assert np.abs(s.nodes[:, 2]).max() < 1e-9
+    inside = x >= 0.0
+    assert np.abs(s.nodes[inside, 1]).max() <= p.wall_play_mm + force / p.wall_n_per_mm + 1e-4
+    assert s.nodes[inside, 1].min() > -p.wall_play_mm
+    # Tilt at the mouth: the theory's slope, not the bore's direction.
+    fine = np.linspace(-1.0, 1.0, 201)
+    slope_theory = float(np.gradient(y(fine), fine)[100])
+    i = int(np.searchsorted(x, 0.0))
+    slope_rod = (s.nodes[i, 1] - s.nodes[i - 1, 1]) / (x[i] - x[i - 1])
+    assert abs(slope_rod - slope_theory) < 0.05 * abs(slope_theory)
+    # Curvature on both sides of the mouth: the same (beam theory: y'' continuous there),
+    # within what 0.5 mm segments resolve.
+    kappa = 1.0 / circumradius_mm(s.nodes)  # sample j: node j + 1
+    before, after = kappa[i - 3], kappa[i + 1]  # nodes i - 2 and i + 2, about 1 mm each side
+    y2 = float(np.gradient(np.gradient(y(fine), fine), fine)[100])
+    assert abs(before - after) < 0.1 * abs(y2)
+    assert abs(0.5 * (before + after) - abs(y2)) < 0.1 * abs(y2)
+
+
+@pytest.mark.parametrize("smoothing", [0.0, 0.01])
+def test_normal_equations_are_exact_with_the_bore_wall_in_contact(smoothing: float) -> None:
+    p = dataclasses.replace(bore_problem(3.0), wall_smoothing_mm=smoothing)
+    n = 20
+    s0 = solve_rod(p, n)
+    rod = _Rod(p, n, s0.length_mm)
+    z = np.concatenate([s0.nodes[1:-1].ravel(), [s0.length_mm]])
+    z[:-1] += np.random.default_rng(2).normal(0, 0.05, z.size - 1)
+    z[1:-1:3] += 0.1  # every node sideways: into the wall at the mouth
+    st = rod.evaluate(z)
+    assert len(st.loops) > 0  # some wall points pulled
+    jm = rod.jacobian(st, z[-1])
+    grad, ab, b, c = rod.normal_equations(st, z[-1])
+    a = jm[:, :-1].T @ jm[:, :-1]
+    for j in range(a.shape[0]):
+        for i in range(max(0, j - 8), j + 1):
+            assert abs(ab[8 + i - j, j] - a[i, j]) < 1e-9 * np.abs(a).max()
+    assert np.allclose(b, jm[:, :-1].T @ jm[:, -1]) and np.isclose(c, jm[:, -1] @ jm[:, -1])
+    assert np.allclose(grad, jm.T @ st.r)
 
     def energy(zz: np.ndarray) -> float:
         r = rod.evaluate(zz).r
