@@ -78,6 +78,17 @@ WARM_DEPTH_MM = 0.05
 #: Length of the metacarpal's dorsal skin proximal of a finger MCP (mm): far
 #: enough to reach the hub tunnel entrances.
 METACARPAL_SKIN_MM = 40.0
+#: How far the rod continues into the hub's bore (mm) when the bore is modelled
+#: (``route_fiber_rod(..., bore_mm=BORE_LENGTH_MM)``), clamped there along the
+#: tunnel, its nodes in between held within the bore's play (`rod.BORE_PLAY_MM`)
+#: of the centerline by the wall: README.md, "The bore" (12 mm: the chord over
+#: which the 0.6 mm diametral play absorbs the tunnels' largest curvature,
+#: 1/32 mm). Not the default yet: over the ROM protocol's fist the solves stall
+#: (README.md); the default 0 clamps at the entrance, the route as before.
+BORE_LENGTH_MM = 12.0
+#: Spacing of the bore's wall points along the centerline (mm): finer than the
+#: rod's segments, so the polyline cannot pass between two of them.
+BORE_WALL_STEP_MM = 1.0
 #: The fabric loops of a finger (index False) and of the thumb (True), distal first.
 LOOP_ROLES: tuple[tuple[str, ...], tuple[str, ...]] = (
     ("intermediate", "proximal"),
@@ -133,6 +144,8 @@ def route_fiber_rod(
     tunnel: TunnelSpec,
     fiber: FiberSpec,
     previous: FiberRoute | None = None,
+    *,
+    bore_mm: float = 0.0,
 ) -> FiberRoute:
     """The fiber of ``digit`` as an elastic rod (``pose`` computed in the hub frame).
 
@@ -142,8 +155,15 @@ def route_fiber_rod(
     :data:`WARM_DEPTH_MM`); otherwise, or when the warm solve does not
     converge, the solve starts from the spline through the loops. The
     result's ``loops_mm`` are the loops' centres after the rod pushed them
-    (`rod.displaced_loops`). Cost: one rod solve (about 45 free nodes,
-    O(nodes) work per Levenberg-Marquardt iteration) and the resampling;
+    (`rod.displaced_loops`). The rod runs ``bore_mm`` into the hub's bore
+    and is clamped there along the tunnel's centerline; inside the bore its
+    nodes keep within the bore's play of the centerline (the wall points,
+    `rod.RodProblem.walls`), so the tube tilts at the mouth instead of
+    leaving it along the tunnel (default 0: clamped at the entrance; the bore
+    model, :data:`BORE_LENGTH_MM`, is not yet robust over the ROM protocol).
+    Past the rod's end the fiber follows the tunnel's interpolant. Cost: one
+    rod solve (about 45 free nodes, O(nodes) work per Levenberg-Marquardt
+    iteration) and the resampling;
     over the ROM protocol on this 2-core machine with another job on it
     (load about 1.6) about 1.6 ms warm from the previous 60 Hz frame
     (median 0.8) and 3.7 ms cold (README.md); no state between calls.
@@ -155,7 +175,11 @@ def route_fiber_rod(
 
     # Walk from the distal grating towards the hub; tangents point proximally.
     run_end = distal - DISTAL_RUN_MM * axis
-    problem = rod_problem(pose, digit, run_end, -axis, tun.entrance, -tun.entrance_dir)
+    bore = tun.bore(bore_mm)
+    problem = rod_problem(
+        pose, digit, run_end, -axis, bore.clamp, bore.clamp_dir, walls=bore.walls,
+        entrance=tun.entrance,
+    )
     # The node count follows the pose alone (not the start), so warm and cold solves agree.
     chord = arc_length(np.vstack([problem.start, problem.loops, problem.end]))
     n_seg = max(int(np.ceil(chord / ROD_SEGMENT_MM)), 4)
@@ -171,10 +195,10 @@ def route_fiber_rod(
     if rod is None or not rod.converged:
         # Cold, also when a warm start from a pose too far away stalled (a tracking
         # glitch in a recorded motion jumps a joint 35 deg in one frame).
-        guide = spline_guide(pose, digit, problem)
+        guide = spline_guide(pose, digit, problem, tun.entrance, -tun.entrance_dir, bore.centre)
         rod = solve_rod(problem, n_seg, initial_nodes(problem, n_seg, guide))
-    run, curve = line(distal, run_end), _rod_curve(rod, -axis, -tun.entrance_dir)[1:]
-    tail, tail_steps = tun.tail(fiber.length_mm)
+    run, curve = line(distal, run_end), _rod_curve(rod, -axis, bore.clamp_dir)[1:]
+    tail, tail_steps = tun.tail(fiber.length_mm, bore_mm)
     dense = np.vstack([run, curve, tail])
     n_before = run.shape[0] + curve.shape[0]  # dense points before the tunnel
     head = dense[: n_before + 1]  # up to the tunnel's first dense point
@@ -185,13 +209,25 @@ def route_fiber_rod(
     for k in range(3):  # index 0 is proximal
         points[:, k] = np.interp(from_distal, arc, dense[:, k])[::-1]
     # Arc position of the outlet from the distal grating, then in index units.
-    outlet_arc = arc[n_before - 1] + tun.inside_arc_mm
+    outlet_arc = arc[n_before - 1] + bore.inside_arc_mm
     tunnel_start = (fiber.length_mm - outlet_arc) / fiber.spacing_mm
     roles = LOOP_ROLES[digit == "thumb"]
     loops = dict(zip(roles, displaced_loops(problem, rod.nodes), strict=True))
     return FiberRoute(
         points, float(tunnel_start), bool(tunnel_start >= 0.0), rod.converged, rod.nodes, loops
     )
+
+
+@dataclass(frozen=True)
+class _Bore:
+    """The rod's end ``depth_mm`` inside the tunnel, and the tunnel beyond it."""
+
+    clamp: FloatArray  # the centerline point at the depth: the rod's end
+    clamp_dir: FloatArray  # unit, the tunnel's tangent there, pointing into the hub
+    walls: FloatArray  # (k, 3) centerline points from the entrance to the clamp (excluded)
+    centre: FloatArray  # dense centerline points from the entrance to the clamp (both included)
+    inside: FloatArray  # dense points from the clamp (excluded) to the outlet (excluded)
+    inside_arc_mm: float  # dense arc length from the clamp to the outlet
 
 
 @dataclass(frozen=True)
@@ -202,18 +238,53 @@ class _TunnelPath:
     outlet_dir: FloatArray  # unit, pointing out of the outlet
     inside: FloatArray  # dense points from the entrance (excluded) to the outlet (excluded)
     inside_arc_mm: float  # dense arc length from the entrance to the outlet
-    _tails: dict[float, tuple[FloatArray, FloatArray]] = field(default_factory=dict, compare=False)
+    curve: CubicSpline  # the tunnel's interpolant, arc parameter from the outlet
+    length_mm: float  # its parameter at the entrance
+    _tails: dict[tuple[float, float], tuple[FloatArray, FloatArray]] = field(
+        default_factory=dict, compare=False
+    )
+    _bores: dict[float, _Bore] = field(default_factory=dict, compare=False)
 
-    def tail(self, fiber_length_mm: float) -> tuple[FloatArray, FloatArray]:
-        """Dense points from the entrance (excluded) through the tunnel and a straight run of
-        ``fiber_length_mm`` past the outlet, and their step lengths: the same for every pose,
-        so built once (the lengths cost more than the rest of the resampling)."""
-        hit = self._tails.get(fiber_length_mm)
+    def bore(self, depth_mm: float) -> _Bore:
+        """The rod's clamp ``depth_mm`` (of the interpolant's parameter) inside the entrance,
+        the wall points before it and the tunnel past it (cached per depth)."""
+        hit = self._bores.get(depth_mm)
+        if hit is not None:
+            return hit
+        if depth_mm <= 0.0:
+            hit = _Bore(
+                self.entrance, -self.entrance_dir, np.zeros((0, 3)), self.entrance[None],
+                self.inside, self.inside_arc_mm,
+            )
+        else:
+            if depth_mm > self.length_mm - 1.0:
+                raise ValueError(f"bore depth {depth_mm} mm: the tunnel is {self.length_mm:.1f} mm")
+            s_clamp = self.length_mm - depth_mm
+            clamp = np.asarray(self.curve(s_clamp))
+            k = max(int(np.ceil(depth_mm / BORE_WALL_STEP_MM)), 1)
+            walls = np.asarray(self.curve(self.length_mm - linspace(0.0, depth_mm, k + 1)[:-1]))
+            centre = np.asarray(self.curve(np.append(
+                np.arange(self.length_mm, s_clamp, -DENSE_STEP_MM), s_clamp)))
+            inside = np.asarray(self.curve(np.arange(s_clamp, 0.0, -DENSE_STEP_MM)))[1:]
+            hit = _Bore(
+                clamp, -unit(np.asarray(self.curve(s_clamp, 1))), walls, centre, inside,
+                arc_length(np.vstack([clamp[None], inside, self.outlet[None]])),
+            )
+        self._bores[depth_mm] = hit
+        return hit
+
+    def tail(self, fiber_length_mm: float, bore_mm: float = 0.0) -> tuple[FloatArray, FloatArray]:
+        """Dense points from the rod's end ``bore_mm`` inside the entrance (excluded) through
+        the tunnel and a straight run of ``fiber_length_mm`` past the outlet, and their step
+        lengths: the same for every pose, so built once (the lengths cost more than the rest
+        of the resampling)."""
+        hit = self._tails.get((fiber_length_mm, bore_mm))
         if hit is None:
             run = np.arange(0.0, fiber_length_mm + 1.0, DENSE_STEP_MM)
-            points = np.vstack([self.inside, self.outlet + np.outer(run, self.outlet_dir)])
+            inside = self.bore(bore_mm).inside
+            points = np.vstack([inside, self.outlet + np.outer(run, self.outlet_dir)])
             hit = (points, row_norms(points[1:] - points[:-1]))
-            self._tails[fiber_length_mm] = hit
+            self._tails[(fiber_length_mm, bore_mm)] = hit
         return hit
 
 
@@ -237,6 +308,8 @@ def _tunnel_path(tunnel: TunnelSpec) -> _TunnelPath:
         outlet_dir=-unit(curve(0.0, 1)),
         inside=inside,
         inside_arc_mm=arc_length(np.vstack([pts[-1:], inside, pts[:1]])),
+        curve=curve,
+        length_mm=float(s[-1]),
     )
     if len(_TUNNEL_CACHE) >= 64:
         _TUNNEL_CACHE.clear()
@@ -271,15 +344,19 @@ def rod_problem(
     start_dir: FloatArray,
     end: FloatArray,
     end_dir: FloatArray,
+    walls: FloatArray | None = None,
+    entrance: FloatArray | None = None,
 ) -> RodProblem:
     """The rod problem of ``digit`` between two clamps.
 
     Loops: the intermediate and (fingers) proximal locators of ``pose``.
-    Skin: `digit_skin`.
+    Walls: the bore's centerline points (`RodProblem.walls`; none by
+    default). Skin: `digit_skin`, ending at ``entrance`` (default ``end``:
+    the clamp at the tunnel's entrance).
     """
     roles = LOOP_ROLES[digit == "thumb"]
     loops = np.array([pose.locators[LOCATOR_INDEX[f"{digit}_{r}"]] for r in roles])
-    skin = digit_skin(pose, digit, start, end)
+    skin = digit_skin(pose, digit, start, end if entrance is None else entrance)
     return RodProblem(
         start=start,
         start_dir=unit(start_dir),
@@ -287,20 +364,38 @@ def rod_problem(
         end_dir=unit(end_dir),
         loops=loops,
         skin=skin,
+        walls=np.zeros((0, 3)) if walls is None else walls,
     )
 
 
-def spline_guide(pose: HandPose, digit: str, problem: RodProblem) -> FloatArray:
-    """A cold start: the spline the rod replaced (`spline_route`), over loops and knuckles."""
+def spline_guide(
+    pose: HandPose,
+    digit: str,
+    problem: RodProblem,
+    entrance: FloatArray | None = None,
+    entrance_dir: FloatArray | None = None,
+    bore: FloatArray | None = None,
+) -> FloatArray:
+    """A cold start: the spline the rod replaced (`spline_route`), over loops and knuckles.
+
+    To the problem's end clamp, or (``entrance``, its inward ``entrance_dir``
+    and ``bore``, the centerline from the entrance to the clamp) to the
+    tunnel's entrance and on along the bore.
+    """
     _, knuckles = _loops_and_knuckles(pose, digit)
-    return _wrapped_spline(
+    end = problem.end if entrance is None else entrance
+    end_dir = problem.end_dir if entrance_dir is None else entrance_dir
+    guide = _wrapped_spline(
         problem.start,
         problem.start_dir,
         list(problem.loops),
         knuckles,
-        problem.end,
-        problem.end_dir,
+        end,
+        end_dir,
     )
+    if bore is None or bore.shape[0] < 2:
+        return guide
+    return np.vstack([guide, bore[1:]])
 
 
 def digit_skin(

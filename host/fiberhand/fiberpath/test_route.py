@@ -13,8 +13,9 @@ from fiberhand.fiberpath import (
     route_fiber_spline,
 )
 from fiberhand.fiberpath._common import DISTAL_RUN_MM, FiberRoute
-from fiberhand.fiberpath.rod import LOOP_PLAY_MM
-from fiberhand.fiberpath.route import _tunnel_path, rod_problem
+from fiberhand.fiberpath.bend import circumradius_mm
+from fiberhand.fiberpath.rod import BORE_PLAY_MM, LOOP_PLAY_MM
+from fiberhand.fiberpath.route import BORE_LENGTH_MM, _tunnel_path, rod_problem
 from fiberhand.glove import load_glove
 from fiberhand.handmodel import (
     DIGITS,
@@ -199,3 +200,39 @@ def test_rod_warm_start_from_a_distant_pose_still_converges(posed) -> None:
             tunnel = glove.tunnel(digit)
             before = route_fiber_rod(pose_a, digit, tunnel, glove.fiber)
             assert route_fiber_rod(pose_b, digit, tunnel, glove.fiber, before).converged, digit
+
+
+@pytest.mark.parametrize("flexion", [0.0, 0.6])
+def test_rod_tilts_in_the_bore_without_a_curvature_jump_at_the_entrance(flexion: float) -> None:
+    """The rod runs on into the hub's bore (clamped deeper along the tunnel): inside, it keeps
+    within the bore's play of the centerline (plus the wall's compliance), and its 1 mm
+    curvature has no jump at the entrance (measured: at most 7 1/m between 1 mm samples);
+    clamped rigidly at the entrance (``bore_mm=0``, the default) the middle finger's jumps
+    by about 57 1/m there at rest."""
+    glove = load_glove()
+    p = glove.hub.placement
+    shape = scale_hand(p.reference_hand_length_mm, p.reference_hand_breadth_mm)
+    flexed = np.where(np.arange(len(UPPER_LIMITS)) >= 6, UPPER_LIMITS, 0.0)
+    flexed[26:] = 0.0
+    pose = forward(shape, root_for_placement(p, flexion * flexed))
+
+    def entrance_jump(route: FiberRoute, entrance: np.ndarray) -> float:
+        x = route.points_mm
+        kappa = 1.0 / circumradius_mm(x)  # 1/mm; sample j is point j + 1
+        ie = int(np.argmin(np.linalg.norm(x - entrance, axis=1)))
+        return float(np.abs(np.diff(kappa[ie - 9 : ie + 8])).max())
+
+    for digit in DIGITS:
+        tunnel = glove.tunnel(digit)
+        tun = _tunnel_path(tunnel)
+        route = route_fiber_rod(pose, digit, tunnel, glove.fiber, bore_mm=BORE_LENGTH_MM)
+        assert route.converged and route.rod_nodes_mm is not None
+        bore = tun.bore(BORE_LENGTH_MM)
+        x = route.rod_nodes_mm
+        fine = np.vstack([np.linspace(a, b, 50) for a, b in zip(x[:-1], x[1:], strict=True)])
+        off = np.linalg.norm(bore.centre[:, None] - fine[None], axis=2).min(axis=1)
+        assert off.max() < BORE_PLAY_MM + 0.01, digit
+        assert entrance_jump(route, tun.entrance) < 0.01, digit  # 10 1/m
+        if digit == "middle" and flexion == 0.0:
+            rigid = route_fiber_rod(pose, digit, tunnel, glove.fiber, bore_mm=0.0)
+            assert entrance_jump(rigid, tun.entrance) > 0.03
