@@ -535,7 +535,7 @@ def _cmd_device(args: argparse.Namespace) -> int:
                     _save_poses(args.out, poses)
             elif args.action == "stream":
                 frames = session_file() if args.file is not None else None
-                poses = []  # the replay branch's list, typed there
+                poses = []
                 with _kept_on_link_loss(poses, len(frames) if frames else None, args.out):
                     for pose in dev.stream(frames, idle_s=None if frames else args.seconds):
                         poses.append(pose)

@@ -23,16 +23,14 @@ class UserError(Exception):
     """A problem the user can fix; printed as one line, exit status 2."""
 
 
-def positive_int(text: str, maximum: int | None = None) -> int:
-    """An integer >= 1 (and <= ``maximum``)."""
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    if maximum is not None and value > maximum:
-        raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {value}")
     return value
 
 

@@ -120,6 +120,17 @@ RegistrationMethod = Literal["paper", "fiberhand"]
 METHODS: tuple[RegistrationMethod, ...] = ("paper", "fiberhand")
 
 
+def _stage_arrays(n_g: int, n: int, keep_stages: bool) -> tuple[
+        FloatArray, NDArray[np.bool_], FloatArray, NDArray[np.bool_], RegistrationStages | None]:
+    """Stage 1's outputs for ``n_g`` glove frames of ``n``-point fibers, before any frame:
+    fibers, ok, start, shape_failed and the kept stages (NaN / False)."""
+    d = len(DIGITS)
+    stages = RegistrationStages(np.full((n_g, d, n, 3), np.nan), np.full((n_g, d, 3, 3), np.nan),
+                                np.full((n_g, d, 3), np.nan)) if keep_stages else None
+    return (np.full((n_g, d, n, 3), np.nan), np.zeros((n_g, d), dtype=bool),
+            np.full((n_g, d), np.nan), np.zeros((n_g, d), dtype=bool), stages)
+
+
 def register_session(session: Session, fiber: FiberSpec, tables: Mapping[str, TunnelTable],
                      progress: ProgressFn | None = None, *,
                      shapes: ShapeSource | None = None, keep_stages: bool = False,
@@ -144,14 +155,8 @@ def register_session(session: Session, fiber: FiberSpec, tables: Mapping[str, Tu
     started = time.perf_counter()
     shape_of = shapes if shapes is not None else wavelength_shapes(session, fiber)
     frames = np.flatnonzero(session.has_wavelengths)
-    n_g, n = frames.size, fiber.n_points
-    fibers = np.full((n_g, len(DIGITS), n, 3), np.nan)
-    ok = np.zeros((n_g, len(DIGITS)), dtype=bool)
-    start = np.full((n_g, len(DIGITS)), np.nan)
-    shape_failed = np.zeros((n_g, len(DIGITS)), dtype=bool)
-    stages = RegistrationStages(np.full((n_g, len(DIGITS), n, 3), np.nan),
-                                np.full((n_g, len(DIGITS), 3, 3), np.nan),
-                                np.full((n_g, len(DIGITS), 3), np.nan)) if keep_stages else None
+    n_g = frames.size
+    fibers, ok, start, shape_failed, stages = _stage_arrays(n_g, fiber.n_points, keep_stages)
     registrars = {d: FiberRegistrar(tables[d], relock=relock) for d in DIGITS}
     for g, k in enumerate(frames):
         t_s = float(session.t_ns[k]) / 1e9
@@ -182,13 +187,8 @@ def _register_in_gratings(session: Session, fiber: FiberSpec,
     """`register_session`'s "fiberhand" method: each digit's `GratingRegistrar`."""
     started = time.perf_counter()
     frames = np.flatnonzero(session.has_wavelengths)
-    n_g, n = frames.size, fiber.n_points
-    fibers = np.full((n_g, len(DIGITS), n, 3), np.nan)
-    ok = np.zeros((n_g, len(DIGITS)), dtype=bool)
-    start = np.full((n_g, len(DIGITS)), np.nan)
-    stages = RegistrationStages(np.full((n_g, len(DIGITS), n, 3), np.nan),
-                                np.full((n_g, len(DIGITS), 3, 3), np.nan),
-                                np.full((n_g, len(DIGITS), 3), np.nan)) if keep_stages else None
+    n_g = frames.size
+    fibers, ok, start, shape_failed, stages = _stage_arrays(n_g, fiber.n_points, keep_stages)
     registrars = {d: GratingRegistrar(tables[d], fiber) for d in DIGITS}
     for g, k in enumerate(frames):
         t_s = float(session.t_ns[k]) / 1e9
@@ -206,8 +206,7 @@ def _register_in_gratings(session: Session, fiber: FiberSpec,
                     stages.rotation[g, i] = np.eye(3)
                     stages.translation_mm[g, i] = 0.0
         report(progress, g + 1, n_g)
-    return RegisteredSession(session.t_ns[frames], fibers, ok, start,
-                             np.zeros((n_g, len(DIGITS)), dtype=bool),
+    return RegisteredSession(session.t_ns[frames], fibers, ok, start, shape_failed,
                              time.perf_counter() - started, stages,
                              {d: r.counters for d, r in registrars.items()})
 

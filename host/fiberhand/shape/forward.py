@@ -16,6 +16,7 @@ readings; the tests use it as the partner of the reconstruction. Method:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -52,22 +53,31 @@ class CurveCurvature:
     def length_mm(self) -> float:
         return float(self.arclength_mm[-1])
 
+    @functools.cached_property
+    def _k1k2_spline(self) -> CubicSpline:
+        return CubicSpline(self.arclength_mm, self.k1k2, axis=0)
+
+    @functools.cached_property
+    def _points_spline(self) -> CubicSpline:
+        # Built once per curve: a cached tunnel's curve is sampled every fiber frame.
+        return CubicSpline(self.arclength_mm, self.points_mm, axis=0)
+
     def k1k2_at(self, arclength_mm: ArrayLike) -> FloatArray:
         """(k1, k2) at arbitrary arc lengths (cubic spline on the fine sampling), shape (..., 2).
 
         Raises ValueError outside [0, length_mm].
         """
-        return self._at(self.k1k2, arclength_mm)
+        return self._at(self._k1k2_spline, arclength_mm)
 
     def point_at(self, arclength_mm: ArrayLike) -> FloatArray:
         """Points of the curve at arbitrary arc lengths, shape (..., 3), as :meth:`k1k2_at`."""
-        return self._at(self.points_mm, arclength_mm)
+        return self._at(self._points_spline, arclength_mm)
 
-    def _at(self, values: FloatArray, arclength_mm: ArrayLike) -> FloatArray:
+    def _at(self, spline: CubicSpline, arclength_mm: ArrayLike) -> FloatArray:
         s = np.asarray(arclength_mm, dtype=np.float64)
         if np.any(s < 0.0) or np.any(s > self.length_mm) or not np.all(np.isfinite(s)):
             raise ValueError(f"arc lengths must lie in [0, {self.length_mm:.6g}] mm")
-        result: FloatArray = CubicSpline(self.arclength_mm, values, axis=0)(s)
+        result: FloatArray = spline(s)
         return result
 
 
