@@ -113,7 +113,7 @@ add_library(fh_link STATIC link/frame.cpp)
 target_link_libraries(fh_link PUBLIC fh_common)
 target_compile_options(fh_link PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
-add_library(fh_store STATIC store/store.cpp)
+add_library(fh_store STATIC store/store.cpp store/event_log.cpp)
 target_link_libraries(fh_store PUBLIC fh_common)
 target_compile_options(fh_store PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
@@ -173,7 +173,7 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_bishop_golden.cpp tests/test_fk_golden.cpp tests/test_ik_golden.cpp
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
                tests/test_store.cpp tests/test_proto.cpp tests/test_calibration.cpp
-               tests/test_device.cpp tests/test_unlock.cpp
+               tests/test_device.cpp tests/test_unlock.cpp tests/test_event_log.cpp
                tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 fh_proto
                       fh_device Eigen3::Eigen GTest::gtest_main)
