@@ -3,7 +3,10 @@
 # on x86, so any floating point in them is a compile error; tests may use
 # double as their oracle.
 cmake_minimum_required(VERSION 3.20)
-project(fiberhand_firmware LANGUAGES C CXX)
+# The firmware's version: written here only (common/build_info.hpp carries it
+# and the build's git revision into DeviceInfo and every program's --version).
+# 0.2.0: DeviceInfo's calibration state, the event log (GetLog), counters since boot.
+project(fiberhand_firmware VERSION 0.2.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -52,6 +55,23 @@ target_compile_options(fh_numerics PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 add_library(fh_common STATIC common/crc32.cpp)
 target_include_directories(fh_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(fh_common PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
+
+# The version and the source revision (common/build_info.hpp): regenerated on
+# every build, rewritten only when the revision changes. Outside a git
+# checkout (a tarball) the build id is "unknown".
+find_program(FH_GIT git)
+set(FH_BUILD_INFO_CPP ${CMAKE_CURRENT_BINARY_DIR}/build_info/build_info.cpp)
+add_custom_target(fh_build_info_gen
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR} -DOUT=${FH_BUILD_INFO_CPP}
+          -DVERSION=${PROJECT_VERSION} "-DGIT=${FH_GIT}"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/common/build_info.cmake
+  BYPRODUCTS ${FH_BUILD_INFO_CPP}
+  COMMENT "firmware build id (git describe)"
+  VERBATIM)
+add_library(fh_build_info STATIC ${FH_BUILD_INFO_CPP})
+add_dependencies(fh_build_info fh_build_info_gen)
+target_include_directories(fh_build_info PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_options(fh_build_info PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 add_library(fh_registration STATIC registration/tunnel_table.cpp registration/curvature.cpp
             registration/upsample.cpp registration/register.cpp registration/tracker.cpp)
@@ -147,17 +167,17 @@ target_compile_options(fh_usb_x86 PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 # The x86 pipeline over a recorded session (fiberhand replay): platform code.
 add_executable(fh_replay replay/replay_main.cpp)
-target_link_libraries(fh_replay PRIVATE fh_pipeline)
+target_link_libraries(fh_replay PRIVATE fh_pipeline fh_build_info)
 target_compile_options(fh_replay PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 # The x86 device process (platform code: POSIX sockets): fiberhand-fw-sim.
 add_executable(fiberhand-fw-sim platform/x86/device_main.cpp)
-target_link_libraries(fiberhand-fw-sim PRIVATE fh_device fh_platform_x86)
+target_link_libraries(fiberhand-fw-sim PRIVATE fh_device fh_platform_x86 fh_build_info)
 target_compile_options(fiberhand-fw-sim PRIVATE ${FH_FIRMWARE_FLAGS} ${FH_NO_FLOAT})
 
 # Benchmark program (make bench, tools/bench/bench.py); not a test.
 add_executable(fh_bench bench/bench_stages.cpp)
-target_link_libraries(fh_bench PRIVATE fh_registration fh_shape fh_ik)
+target_link_libraries(fh_bench PRIVATE fh_registration fh_shape fh_ik fh_build_info)
 target_compile_options(fh_bench PRIVATE ${FH_WARNINGS})
 
 enable_testing()
@@ -174,12 +194,12 @@ add_executable(fh_tests tests/test_fixed.cpp tests/test_fixed_math.cpp tests/tes
                tests/test_ik_policy.cpp tests/test_pipeline.cpp tests/test_link.cpp
                tests/test_store.cpp tests/test_proto.cpp tests/test_calibration.cpp
                tests/test_device.cpp tests/test_unlock.cpp tests/test_event_log.cpp
-               tests/no_heap.cpp)
+               tests/test_build_info.cpp tests/no_heap.cpp)
 target_link_libraries(fh_tests PRIVATE fh_pipeline fh_link fh_store fh_platform_x86 fh_proto
-                      fh_device Eigen3::Eigen GTest::gtest_main)
+                      fh_device fh_build_info Eigen3::Eigen GTest::gtest_main)
 target_compile_options(fh_tests PRIVATE ${FH_WARNINGS})
 target_compile_definitions(fh_tests PRIVATE FH_GOLDEN_DIR="${CMAKE_CURRENT_SOURCE_DIR}/tests/golden"
-                           EIGEN_NO_MALLOC)
+                           FH_PROJECT_VERSION="${PROJECT_VERSION}" EIGEN_NO_MALLOC)
 include(GoogleTest)
 gtest_discover_tests(fh_tests)
 

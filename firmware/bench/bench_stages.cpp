@@ -5,10 +5,12 @@
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "common/build_info.hpp"
 #include "ik/ik.hpp"
 #include "registration/register.hpp"
 #include "shape/reconstruct.hpp"
@@ -32,6 +34,10 @@ struct FiberInput {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc > 1 && std::strcmp(argv[1], "--version") == 0) {
+    std::printf("fh_bench %s (%s)\n", fh::kFirmwareVersion, fh::kBuildId);
+    return 0;
+  }
   const std::string dir = argc > 1 ? argv[1] : "firmware/tests/golden";
   const int repeats = argc > 2 ? std::atoi(argv[2]) : 20;
   const std::vector<uint8_t> shape_blob = fh::test::read_file(dir + "/shape.bin");

@@ -17,12 +17,14 @@
 //           registered fibers in the hub frame, Q15.16 mm; 0 where none).
 //
 // A malformed header or a truncated frame ends the run with a message on
-// stderr and exit code 2; the frames before it are written.
+// stderr and exit code 2; the frames before it are written. --version and
+// --help print and exit 0.
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
 
+#include "common/build_info.hpp"
 #include "pipeline/pipeline.hpp"
 #include "replay/fhrp.hpp"
 #include "shape/reconstruct.hpp"
@@ -30,6 +32,10 @@
 namespace {
 
 using fh::fhrp::kMaxTableBytes;
+
+constexpr const char* kUsage =
+    "usage: fh_replay [--fibers] < FHRP stream > FHPO poses\n"
+    "       fh_replay --version\n";
 
 uint8_t g_tables[fh::kDigits][kMaxTableBytes];
 
@@ -72,8 +78,14 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--fibers") == 0) {
       with_fibers = true;
+    } else if (std::strcmp(argv[i], "--version") == 0) {
+      std::printf("fh_replay %s (%s)\n", fh::kFirmwareVersion, fh::kBuildId);
+      return 0;
+    } else if (std::strcmp(argv[i], "--help") == 0 || std::strcmp(argv[i], "-h") == 0) {
+      std::fputs(kUsage, stdout);
+      return 0;
     } else {
-      std::fprintf(stderr, "usage: fh_replay [--fibers] < FHRP stream > FHPO poses\n");
+      std::fputs(kUsage, stderr);
       return 2;
     }
   }

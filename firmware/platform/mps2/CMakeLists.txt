@@ -25,7 +25,7 @@ function(fh_mps2_image name)
 endfunction()
 
 fh_mps2_image(fiberhand-mps2 device_main.cpp)
-target_link_libraries(fiberhand-mps2 PRIVATE fh_device fh_mps2_board)
+target_link_libraries(fiberhand-mps2 PRIVATE fh_device fh_mps2_board fh_build_info)
 
 fh_mps2_image(fh_mps2_tests test_main.cpp)
 target_link_libraries(fh_mps2_tests PRIVATE fh_device fh_mps2_board)
