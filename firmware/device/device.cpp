@@ -6,6 +6,7 @@
 #include <pb_encode.h>
 
 #include "common/crc32.hpp"
+#include "device/unlock.hpp"
 #include "generated/fiber_constants.hpp"
 
 namespace fh {
@@ -22,11 +23,81 @@ void copy_string(char* dst, size_t cap, const char* src) {
   dst[i] = '\0';
 }
 
+// dst = a + b, cut to cap.
+void join_string(char* dst, size_t cap, const char* a, const char* b) {
+  copy_string(dst, cap, a);
+  size_t n = 0;
+  while (n + 1 < cap && dst[n] != '\0') ++n;
+  copy_string(dst + n, cap - n, b);
+}
+
 void fail(fiberhand_v1_Reply* r, fiberhand_v1_ErrorCode code, const char* message) {
   r->error = code;
   copy_string(r->message, sizeof r->message, message);
   r->which_kind = 0;
 }
+
+// The words for a refusal, for the reply's message and the event's alike.
+const char* reason_text(EventReason reason, uint8_t status) {
+  switch (reason) {
+    case EventReason::kNone: return "";
+    case EventReason::kSize: return "calibration size out of range";
+    case EventReason::kChunk: return "chunk out of order or past the announced size";
+    case EventReason::kEarlyCommit: return "commit before the last chunk";
+    case EventReason::kCrc: return "calibration CRC mismatch";
+    case EventReason::kCalibration: return to_string(static_cast<CalibrationStatus>(status));
+    case EventReason::kTable: return to_string(static_cast<TableStatus>(status));
+    case EventReason::kLocked:
+      return "factory calibration is write-protected: unlock with the station key";
+    case EventReason::kStore: return to_string(static_cast<StoreStatus>(status));
+    case EventReason::kUnlock: return to_string(static_cast<UnlockStatus>(status));
+    case EventReason::kFactoryChanged: return "factory part changed";
+  }
+  return "unknown reason";
+}
+
+void sha256(const uint8_t* data, size_t n, uint8_t (&out)[kDigestBytes]) {
+  Sha256 h;
+  h.update(data, n);
+  h.finish(out);
+}
+
+void add(PipelineCounters* total, const PipelineCounters& c) {
+  total->frames += c.frames;
+  total->solved += c.solved;
+  total->not_converged += c.not_converged;
+  total->digits_missing += c.digits_missing;
+  total->shape_failures += c.shape_failures;
+  total->registration_failures += c.registration_failures;
+  total->time_backwards += c.time_backwards;
+}
+
+// The event log takes whole sectors after the two slots.
+size_t log_bytes(const Flash* flash, size_t slot_bytes) {
+  return flash->size() > 2 * slot_bytes ? flash->size() - 2 * slot_bytes : 0;
+}
+
+static_assert(static_cast<int>(CalibrationState::kLoaded) ==
+                  fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED &&
+              static_cast<int>(CalibrationState::kUnusable) ==
+                  fiberhand_v1_CalibrationState_CALIBRATION_STATE_UNUSABLE &&
+              static_cast<int>(CalibrationState::kEmpty) ==
+                  fiberhand_v1_CalibrationState_CALIBRATION_STATE_EMPTY,
+              "CalibrationState is the proto's");
+static_assert(static_cast<int>(EventKind::kBoot) == fiberhand_v1_EventKind_EVENT_BOOT &&
+                  static_cast<int>(EventKind::kCalibrationWritten) ==
+                      fiberhand_v1_EventKind_EVENT_CALIBRATION_WRITTEN &&
+                  static_cast<int>(EventKind::kCalibrationRefused) ==
+                      fiberhand_v1_EventKind_EVENT_CALIBRATION_REFUSED &&
+                  static_cast<int>(EventKind::kUnlocked) == fiberhand_v1_EventKind_EVENT_UNLOCKED &&
+                  static_cast<int>(EventKind::kUnlockFailed) ==
+                      fiberhand_v1_EventKind_EVENT_UNLOCK_FAILED &&
+                  static_cast<int>(EventKind::kReset) == fiberhand_v1_EventKind_EVENT_RESET,
+              "EventKind is the proto's");
+static_assert(kLogPage == sizeof(fiberhand_v1_EventLog{}.events) / sizeof(fiberhand_v1_DeviceEvent),
+              "a page is what EventLog holds");
+static_assert(kLogDigestBytes == sizeof(fiberhand_v1_DeviceEvent{}.calibration_sha256_prefix.bytes),
+              "the event's digest prefix");
 
 }  // namespace
 
@@ -51,14 +122,17 @@ bool decode_wavelengths(const fiberhand_v1_DeviceWavelengthFrame& in, Wavelength
 
 Device::Device(Flash* flash, size_t slot_bytes, const DeviceIdentity& identity)
     : store_(flash, slot_bytes, identity.glove_id),
+      log_(flash, 2 * slot_bytes, log_bytes(flash, slot_bytes)),
       identity_(identity),
       gate_(identity.unlock_secret, identity.glove_id, identity.random),
       active_(),
       staging_(),
+      active_sha256_(),
       calibration_(),
       check_(),
       model_(),
       pipeline_storage_(),
+      page_(),
       last_reply_(),
       command_(),
       reply_(),
@@ -70,29 +144,76 @@ Device::Device(Flash* flash, size_t slot_bytes, const DeviceIdentity& identity)
 Device::~Device() { drop_pipeline(); }
 
 void Device::drop_pipeline() {
-  if (pipeline_ != nullptr) pipeline_->~Pipeline();
+  if (pipeline_ != nullptr) {
+    add(&retired_, pipeline_->counters());  // counters stay since boot
+    pipeline_->~Pipeline();
+  }
   pipeline_ = nullptr;
 }
 
 bool Device::load_active() {
   drop_pipeline();
+  calibration_state_ = CalibrationState::kEmpty;
+  active_sha256_valid_ = false;
+  active_n_ = 0;
+  unusable_reason_ = EventReason::kNone;
+  unusable_status_ = 0;
+  if (!store_.has_record()) return false;
+  calibration_state_ = CalibrationState::kUnusable;
   size_t n = 0;
-  if (store_.read(active_, sizeof active_, &n) != StoreStatus::kOk) return false;
+  const StoreStatus rs = store_.read(active_, sizeof active_, &n);
+  if (rs != StoreStatus::kOk) {
+    unusable_reason_ = EventReason::kStore;
+    unusable_status_ = static_cast<uint8_t>(rs);
+    return false;
+  }
   active_n_ = n;
+  sha256(active_, active_n_, active_sha256_);
+  active_sha256_valid_ = true;
   TableStatus ts = TableStatus::kOk;
-  if (parse_calibration(active_, active_n_, identity_.glove_id, &calibration_, &ts) !=
-      CalibrationStatus::kOk) {
+  const CalibrationStatus cs =
+      parse_calibration(active_, active_n_, identity_.glove_id, &calibration_, &ts);
+  if (cs != CalibrationStatus::kOk) {
+    // A record this firmware refuses, e.g. one an older firmware accepted.
+    unusable_reason_ = cs == CalibrationStatus::kBadTable ? EventReason::kTable
+                                                         : EventReason::kCalibration;
+    unusable_status_ = cs == CalibrationStatus::kBadTable ? static_cast<uint8_t>(ts)
+                                                         : static_cast<uint8_t>(cs);
     return false;
   }
   make_ik_model(calibration_.shape, calibration_.placement, &model_);
   pipeline_ = new (pipeline_storage_) Pipeline(calibration_.tables, model_);  // no heap
+  calibration_state_ = CalibrationState::kLoaded;
   return true;
 }
 
+LogRecord Device::event(EventKind kind) const {
+  LogRecord e;
+  e.kind = static_cast<uint8_t>(kind);
+  e.uptime_ms = identity_.uptime_ms != nullptr ? identity_.uptime_ms() : 0;
+  return e;
+}
+
+void Device::log(LogRecord* e) {
+  if (log_.append(e) == LogStatus::kFlashError) ++stats_.log_write_failures;
+}
+
 StoreStatus Device::boot() {
+  log_.mount();
   const StoreStatus s = store_.mount();
+  const bool loaded = s == StoreStatus::kOk && load_active();
+  LogRecord e = event(EventKind::kBoot);
+  e.code = static_cast<uint8_t>(calibration_state_);
+  e.reason = static_cast<uint8_t>(unusable_reason_);
+  e.status = unusable_status_;
+  if (calibration_state_ != CalibrationState::kEmpty) {
+    e.a = store_.sequence();
+    e.b = static_cast<uint32_t>(active_n_);
+    for (size_t i = 0; i < kLogDigestBytes && active_sha256_valid_; ++i) e.digest[i] = active_sha256_[i];
+  }
+  log(&e);
   if (s != StoreStatus::kOk) return s;
-  return load_active() ? StoreStatus::kOk : StoreStatus::kVerifyFailed;
+  return loaded ? StoreStatus::kOk : StoreStatus::kVerifyFailed;
 }
 
 size_t Device::handle(const uint8_t* command, size_t n, uint8_t* out, size_t cap) {
@@ -153,10 +274,13 @@ void Device::execute(const fiberhand_v1_Command& c, fiberhand_v1_Reply* r) {
         solve(&r->kind.pose);
       }
       break;
-    case fiberhand_v1_Command_reset_tag:
+    case fiberhand_v1_Command_reset_tag: {
       if (pipeline_ != nullptr) pipeline_->reset();
       gate_.lock();
+      LogRecord e = event(EventKind::kReset);
+      log(&e);
       break;
+    }
     case fiberhand_v1_Command_get_challenge_tag: {
       uint8_t nonce[kChallengeBytes];
       const UnlockStatus s = gate_.challenge(nonce);
@@ -175,8 +299,23 @@ void Device::execute(const fiberhand_v1_Command& c, fiberhand_v1_Reply* r) {
       const fiberhand_v1_Unlock& u = c.kind.unlock;
       const UnlockStatus s = gate_.answer(u.response.bytes, u.response.size);
       if (s != UnlockStatus::kOk) fail(r, fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED, to_string(s));
+      // Logged: answers to a challenge (at most kMaxUnlockFailures wrong ones a
+      // boot). An answer without a challenge is a protocol slip, not an attempt.
+      if (s == UnlockStatus::kOk || s == UnlockStatus::kWrongResponse) {
+        LogRecord e = event(s == UnlockStatus::kOk ? EventKind::kUnlocked : EventKind::kUnlockFailed);
+        if (s != UnlockStatus::kOk) {
+          e.code = static_cast<uint8_t>(fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);
+          e.reason = static_cast<uint8_t>(EventReason::kUnlock);
+          e.status = static_cast<uint8_t>(s);
+          e.a = gate_.failures();
+        }
+        log(&e);
+      }
       break;
     }
+    case fiberhand_v1_Command_get_log_tag:
+      event_log(c.kind.get_log, r);
+      break;
     case fiberhand_v1_Command_stream_tag:
       if (c.kind.stream.on && pipeline_ == nullptr) {
         fail(r, fiberhand_v1_ErrorCode_ERROR_NO_CALIBRATION, "no calibration stored");
@@ -202,6 +341,22 @@ void Device::info(fiberhand_v1_Reply* r) const {
                                    : fiberhand_v1_Handedness_HANDEDNESS_RIGHT;
   info.calibration_schema = kStoreSchema;
   info.link_max_payload = kLinkMaxPayload;
+  info.calibration_state = static_cast<fiberhand_v1_CalibrationState>(calibration_state_);
+  if (calibration_state_ != CalibrationState::kEmpty) {
+    info.calibration_sequence = store_.sequence();
+    info.calibration_bytes = static_cast<uint32_t>(active_n_);
+  }
+  if (active_sha256_valid_) {
+    info.calibration_sha256.size = kDigestBytes;
+    for (size_t i = 0; i < kDigestBytes; ++i) info.calibration_sha256.bytes[i] = active_sha256_[i];
+  }
+  if (calibration_state_ == CalibrationState::kLoaded) {
+    info.factory_sha256.size = kFactoryDigestBytes;
+    for (size_t i = 0; i < kFactoryDigestBytes; ++i) {
+      info.factory_sha256.bytes[i] = calibration_.factory_digest[i];
+    }
+  }
+  info.boot = log_.boot();
 }
 
 void Device::counters(fiberhand_v1_Reply* r) const {
@@ -215,18 +370,99 @@ void Device::counters(fiberhand_v1_Reply* r) const {
     k.link_crc_errors = link_->crc_errors;
     k.link_lost = link_->lost;
   }
-  if (pipeline_ != nullptr) {
-    const PipelineCounters& pc = pipeline_->counters();
-    k.frames_solved = pc.solved;
-    k.frames_not_converged = pc.not_converged;
-    k.digits_missing = pc.digits_missing;
-    k.shape_failures = pc.shape_failures;
-    k.registration_failures = pc.registration_failures;
-  }
+  if (link_ != nullptr) k.link_sequence_resets = link_->sequence_resets;
+  PipelineCounters pc = retired_;  // since boot, across calibration commits
+  if (pipeline_ != nullptr) add(&pc, pipeline_->counters());
+  k.frames_processed = pc.frames;
+  k.frames_solved = pc.solved;
+  k.frames_not_converged = pc.not_converged;
+  k.digits_missing = pc.digits_missing;
+  k.shape_failures = pc.shape_failures;
+  k.registration_failures = pc.registration_failures;
+  k.time_backwards = pc.time_backwards;
+  k.commands = stats_.commands;
   k.commands_refused = stats_.commands_refused;
   k.commands_repeated = stats_.commands_repeated;
   k.unlock_failures = gate_.failures();
   k.frames_streamed = stats_.frames_streamed;
+  k.stream_frames_refused = stats_.stream_frames_refused;
+  k.log_write_failures = stats_.log_write_failures;
+  k.uptime_ms = identity_.uptime_ms != nullptr ? identity_.uptime_ms() : 0;
+}
+
+void Device::event_log(const fiberhand_v1_GetLog& g, fiberhand_v1_Reply* r) {
+  fiberhand_v1_EventLog& out = r->kind.log;
+  r->which_kind = fiberhand_v1_Reply_log_tag;
+  uint32_t oldest = 0;
+  const size_t n = log_.read(g.from_sequence, page_, kLogPage, &oldest);
+  out.events_count = static_cast<pb_size_t>(n);
+  for (size_t i = 0; i < n; ++i) render(page_[i], &out.events[i]);
+  out.next_sequence = log_.next_sequence();
+  out.first_sequence = oldest;
+  out.capacity = static_cast<uint32_t>(log_.capacity());
+  out.persistent = log_.available();
+}
+
+void Device::render(const LogRecord& e, fiberhand_v1_DeviceEvent* out) const {
+  *out = fiberhand_v1_DeviceEvent{};
+  out->sequence = e.sequence;
+  out->boot = e.boot;
+  out->uptime_ms = e.uptime_ms;
+  out->kind = static_cast<fiberhand_v1_EventKind>(e.kind);
+  const EventReason reason = static_cast<EventReason>(e.reason);
+  const char* words = "";
+  bool calibration = false;  // the record's sequence, size and digest are set
+  // The words: what happened beyond the kind (which the host names).
+  switch (static_cast<EventKind>(e.kind)) {
+    case EventKind::kBoot: {
+      const auto state = static_cast<CalibrationState>(e.code);
+      out->calibration_state = static_cast<fiberhand_v1_CalibrationState>(e.code);
+      calibration = state != CalibrationState::kEmpty;
+      if (state == CalibrationState::kUnusable) {
+        join_string(out->message, sizeof out->message, "stored calibration unusable: ",
+                    reason_text(reason, e.status));
+        words = nullptr;
+      } else {
+        words = state == CalibrationState::kLoaded ? "calibration loaded" : "no calibration stored";
+      }
+      break;
+    }
+    case EventKind::kCalibrationWritten:
+      calibration = true;
+      words = reason == EventReason::kFactoryChanged ? "factory part changed (unlocked)"
+                                                     : "user part only";
+      break;
+    case EventKind::kCalibrationRefused:
+      out->error = static_cast<fiberhand_v1_ErrorCode>(e.code);
+      out->calibration_bytes = e.b;
+      words = reason_text(reason, e.status);
+      break;
+    case EventKind::kUnlocked:
+      words = "for the next commit";
+      break;
+    case EventKind::kUnlockFailed:
+      out->error = static_cast<fiberhand_v1_ErrorCode>(e.code);
+      out->unlock_failures = e.a;
+      words = reason_text(reason, e.status);
+      break;
+    case EventKind::kReset:
+      words = "tracking restarts cold; unlock ended";
+      break;
+    default:
+      words = "an event this firmware does not know";
+      break;
+  }
+  if (words != nullptr) copy_string(out->message, sizeof out->message, words);
+  if (calibration) {
+    out->calibration_sequence = e.a;
+    out->calibration_bytes = e.b;
+  }
+  bool has_digest = false;
+  for (uint8_t b : e.digest) has_digest = has_digest || b != 0;
+  if (has_digest) {
+    out->calibration_sha256_prefix.size = kLogDigestBytes;
+    for (size_t i = 0; i < kLogDigestBytes; ++i) out->calibration_sha256_prefix.bytes[i] = e.digest[i];
+  }
 }
 
 void Device::read_calibration(const fiberhand_v1_ReadCalibration& rc, fiberhand_v1_Reply* r) const {
@@ -252,10 +488,12 @@ void Device::write_calibration(const fiberhand_v1_WriteCalibration& w, fiberhand
   if (w.which_step == fiberhand_v1_WriteCalibration_begin_tag) {
     if (w.step.begin.length == 0 || w.step.begin.length > kMaxRecordBytes ||
         w.step.begin.length > store_.max_payload()) {
-      fail(r, fiberhand_v1_ErrorCode_ERROR_MALFORMED, "calibration size out of range");
+      refuse_write(r, fiberhand_v1_ErrorCode_ERROR_MALFORMED, EventReason::kSize, 0,
+                   w.step.begin.length, false);
       return;
     }
     staging_open_ = true;
+    staging_logged_ = false;
     staging_total_ = w.step.begin.length;
     staging_crc_ = w.step.begin.crc32;
     staging_received_ = 0;
@@ -263,8 +501,8 @@ void Device::write_calibration(const fiberhand_v1_WriteCalibration& w, fiberhand
     const fiberhand_v1_WriteChunk& ch = w.step.chunk;
     if (!staging_open_ || ch.offset != staging_received_ ||
         ch.data.size > staging_total_ - staging_received_) {
-      fail(r, fiberhand_v1_ErrorCode_ERROR_CHUNK_OUT_OF_ORDER,
-           "chunk out of order or past the announced size");
+      refuse_write(r, fiberhand_v1_ErrorCode_ERROR_CHUNK_OUT_OF_ORDER, EventReason::kChunk, 0,
+                   static_cast<uint32_t>(staging_total_), false);
       return;
     }
     for (size_t i = 0; i < ch.data.size; ++i) staging_[staging_received_ + i] = ch.data.bytes[i];
@@ -281,9 +519,32 @@ void Device::write_calibration(const fiberhand_v1_WriteCalibration& w, fiberhand
   r->kind.write.total = static_cast<uint32_t>(staging_total_);
 }
 
+void Device::refuse_write(fiberhand_v1_Reply* r, fiberhand_v1_ErrorCode code, EventReason reason,
+                          uint8_t status, uint32_t bytes, bool whole) {
+  fail(r, code, reason_text(reason, status));
+  // One event per write: a refused begin, the first refusal of a staged
+  // write, and the commit's outcome once the record is whole. Chunks with no
+  // write open are not logged (nothing was being written).
+  const bool staged = reason == EventReason::kChunk || reason == EventReason::kEarlyCommit;
+  if (staged && (!staging_open_ || staging_logged_)) return;
+  if (staged) staging_logged_ = true;
+  LogRecord e = event(EventKind::kCalibrationRefused);
+  e.code = static_cast<uint8_t>(code);
+  e.reason = static_cast<uint8_t>(reason);
+  e.status = status;
+  e.b = bytes;
+  if (whole) {
+    uint8_t digest[kDigestBytes];
+    sha256(staging_, staging_total_, digest);
+    for (size_t i = 0; i < kLogDigestBytes; ++i) e.digest[i] = digest[i];
+  }
+  log(&e);
+}
+
 void Device::commit(fiberhand_v1_Reply* r) {
   if (!staging_open_ || staging_received_ != staging_total_) {
-    fail(r, fiberhand_v1_ErrorCode_ERROR_CHUNK_OUT_OF_ORDER, "commit before the last chunk");
+    refuse_write(r, fiberhand_v1_ErrorCode_ERROR_CHUNK_OUT_OF_ORDER, EventReason::kEarlyCommit, 0,
+                 static_cast<uint32_t>(staging_total_), false);
     return;
   }
   staging_open_ = false;
@@ -291,16 +552,20 @@ void Device::commit(fiberhand_v1_Reply* r) {
   const bool unlocked = gate_.unlocked();
   gate_.lock();
   if (crc32(staging_, staging_total_) != staging_crc_) {
-    fail(r, fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID, "calibration CRC mismatch");
+    refuse_write(r, fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID, EventReason::kCrc, 0,
+                 static_cast<uint32_t>(staging_total_), true);
     return;
   }
   TableStatus ts = TableStatus::kOk;
   const CalibrationStatus cs =
       parse_calibration(staging_, staging_total_, identity_.glove_id, &check_, &ts);
   if (cs != CalibrationStatus::kOk) {
-    fail(r, cs == CalibrationStatus::kForeignGlove ? fiberhand_v1_ErrorCode_ERROR_FOREIGN_GLOVE
-                                                    : fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID,
-         cs == CalibrationStatus::kBadTable ? to_string(ts) : to_string(cs));
+    const bool table = cs == CalibrationStatus::kBadTable;
+    refuse_write(r, cs == CalibrationStatus::kForeignGlove ? fiberhand_v1_ErrorCode_ERROR_FOREIGN_GLOVE
+                                                          : fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID,
+                 table ? EventReason::kTable : EventReason::kCalibration,
+                 table ? static_cast<uint8_t>(ts) : static_cast<uint8_t>(cs),
+                 static_cast<uint32_t>(staging_total_), true);
     return;
   }
   // Without the station's unlock only the user-level part may change.
@@ -308,17 +573,26 @@ void Device::commit(fiberhand_v1_Reply* r) {
       pipeline_ != nullptr && equal_constant_time(check_.factory_digest, calibration_.factory_digest,
                                                   kFactoryDigestBytes);
   if (!factory_same && !unlocked) {
-    fail(r, fiberhand_v1_ErrorCode_ERROR_LOCKED,
-         "factory calibration is write-protected: unlock with the station key");
+    refuse_write(r, fiberhand_v1_ErrorCode_ERROR_LOCKED, EventReason::kLocked, 0,
+                 static_cast<uint32_t>(staging_total_), true);
     return;
   }
   const StoreStatus st = store_.write(staging_, staging_total_);
   if (st != StoreStatus::kOk || !load_active()) {
-    fail(r, fiberhand_v1_ErrorCode_ERROR_FLASH, to_string(st));
+    // A record the store took but that does not load again did not verify.
+    const StoreStatus why = st != StoreStatus::kOk ? st : StoreStatus::kVerifyFailed;
     load_active();  // the old record, if the store kept it
+    refuse_write(r, fiberhand_v1_ErrorCode_ERROR_FLASH, EventReason::kStore,
+                 static_cast<uint8_t>(why), static_cast<uint32_t>(staging_total_), true);
     return;
   }
   r->kind.write.sequence = store_.sequence();
+  LogRecord e = event(EventKind::kCalibrationWritten);
+  e.reason = static_cast<uint8_t>(factory_same ? EventReason::kNone : EventReason::kFactoryChanged);
+  e.a = store_.sequence();
+  e.b = static_cast<uint32_t>(active_n_);
+  for (size_t i = 0; i < kLogDigestBytes; ++i) e.digest[i] = active_sha256_[i];
+  log(&e);
 }
 
 void Device::solve(fiberhand_v1_PoseFrame* p) {

@@ -8,6 +8,16 @@
 // last), so a bad or interrupted write never replaces the active calibration.
 // A repeated command (same id, same bytes: a host's retry) is answered from
 // the reply cache and not executed twice.
+//
+// The flash holds the store's two slots at 0 and slot_bytes and, in the whole
+// sectors after them, the event log (store/event_log.hpp): boot, calibration
+// writes and refusals, unlocks and resets, read with GetLog. A flash with
+// fewer than two sectors after the slots keeps no log (GetLog says capacity 0).
+// Link errors are not logged: a noisy link makes hundreds a second, which
+// would flush the ring and wear the flash; DeviceCounters counts them.
+//
+// Counters are since boot: the pipeline's are carried over when a commit
+// replaces the pipeline.
 #pragma once
 
 #include <cstddef>
@@ -18,6 +28,7 @@
 #include "fiberhand/v1/device.pb.h"
 #include "link/frame.hpp"
 #include "pipeline/pipeline.hpp"
+#include "store/event_log.hpp"
 #include "store/store.hpp"
 
 namespace fh {
@@ -32,14 +43,20 @@ constexpr uint8_t kFramePose = 3;        // streamed PoseFrame
 constexpr uint8_t kFrameWavelengths = 4; // streamed DeviceWavelengthFrame
 constexpr uint8_t kFrameNak = 5;         // empty: the device dropped a damaged frame
 
+constexpr size_t kLogPage = 8;  // events per GetLog reply (device.options EventLog.events)
+
+// Milliseconds since boot (the platform's monotonic clock).
+using UptimeFn = uint64_t (*)();
+
 struct DeviceIdentity {
   const char* hardware_version;
-  const char* firmware_version;
+  const char* firmware_version;  // common/build_info.hpp's on the devices
   const char* build_id;
   uint8_t glove_id[kGloveIdBytes];
   bool left;
   const uint8_t* unlock_secret;  // kUnlockSecretBytes, or null: never unlockable
   RandomFn random;               // the challenge's entropy
+  UptimeFn uptime_ms;            // the events' and counters' clock; null: always 0
 };
 
 struct DeviceStats {
@@ -48,6 +65,42 @@ struct DeviceStats {
   uint32_t commands_repeated = 0;
   uint32_t frames_streamed = 0;
   uint32_t stream_frames_refused = 0;
+  uint32_t log_write_failures = 0;
+};
+
+// What the store's active record is to this firmware (proto CalibrationState).
+enum class CalibrationState : uint8_t { kEmpty = 1, kLoaded = 2, kUnusable = 3 };
+
+// The event log's kinds (proto EventKind), and what a LogRecord's fields hold
+// for each: code = the CalibrationState (boot) or the ErrorCode (refusals,
+// unlock failures); reason + status = why (an EventReason and the status of
+// the enum it names); a = the store's sequence (boot, written) or the unlock
+// failures so far; b = the record's size; digest = the first 16 bytes of the
+// record's SHA-256 (boot and written when there is a record; a refused commit's
+// staged record).
+enum class EventKind : uint8_t {
+  kBoot = 1,
+  kCalibrationWritten = 2,
+  kCalibrationRefused = 3,
+  kUnlocked = 4,
+  kUnlockFailed = 5,
+  kReset = 6,
+};
+
+// Why something was refused: which status enum a record's status byte is.
+// One table of words for a reply's message and an event's (device.cpp).
+enum class EventReason : uint8_t {
+  kNone,
+  kSize,         // a write's announced size
+  kChunk,        // a chunk out of order or past the size
+  kEarlyCommit,  // a commit before the last chunk
+  kCrc,          // the whole record's CRC against the announced one
+  kCalibration,  // CalibrationStatus
+  kTable,        // TableStatus
+  kLocked,       // the factory part changed without the unlock
+  kStore,        // StoreStatus
+  kUnlock,       // UnlockStatus
+  kFactoryChanged,  // (written) the factory part changed, with the unlock
 };
 
 // The wire frame (shifts from the unstrained wavelengths, valid bits) as the
@@ -78,6 +131,8 @@ class Device {
   bool calibrated() const { return pipeline_ != nullptr; }
   bool streaming() const { return streaming_; }
   const DeviceStats& stats() const { return stats_; }
+  CalibrationState calibration_state() const { return calibration_state_; }
+  const EventLog& log() const { return log_; }
 
  private:
   bool load_active();
@@ -88,9 +143,19 @@ class Device {
   void read_calibration(const fiberhand_v1_ReadCalibration& rc, fiberhand_v1_Reply* r) const;
   void write_calibration(const fiberhand_v1_WriteCalibration& w, fiberhand_v1_Reply* r);
   void commit(fiberhand_v1_Reply* r);
+  void event_log(const fiberhand_v1_GetLog& g, fiberhand_v1_Reply* r);
+  void render(const LogRecord& e, fiberhand_v1_DeviceEvent* out) const;
   void solve(fiberhand_v1_PoseFrame* p);  // frame_ -> pose_ -> p
+  // A new record stamped with the uptime; log() appends it (a failure is counted).
+  LogRecord event(EventKind kind) const;
+  void log(LogRecord* e);
+  // Refuse a calibration write: the reply's error and words, and its event
+  // (with the staged record's digest when it was whole).
+  void refuse_write(fiberhand_v1_Reply* r, fiberhand_v1_ErrorCode code, EventReason reason,
+                    uint8_t status, uint32_t bytes, bool whole);
 
   CalibrationStore store_;
+  EventLog log_;
   DeviceIdentity identity_;
   UnlockGate gate_;
   const LinkCounters* link_ = nullptr;
@@ -101,13 +166,23 @@ class Device {
   size_t staging_received_ = 0;
   uint32_t staging_crc_ = 0;
   bool staging_open_ = false;
+  bool staging_logged_ = false;  // this staged write's refusal is in the log already
   bool streaming_ = false;
+  // The active record: how it stands, its SHA-256 (when it could be read) and,
+  // when unusable, why.
+  CalibrationState calibration_state_ = CalibrationState::kEmpty;
+  uint8_t active_sha256_[kDigestBytes];
+  bool active_sha256_valid_ = false;
+  EventReason unusable_reason_ = EventReason::kNone;
+  uint8_t unusable_status_ = 0;
   Calibration calibration_;
   Calibration check_;  // a staged record's parse
   IkModel model_;
   alignas(Pipeline) unsigned char pipeline_storage_[sizeof(Pipeline)];
   Pipeline* pipeline_ = nullptr;
   DeviceStats stats_;
+  PipelineCounters retired_;  // counters of the pipelines before this one, since boot
+  LogRecord page_[kLogPage];
   // The reply cache: the last command's id and CRC and its encoded reply.
   uint32_t last_id_ = 0;
   uint32_t last_crc_ = 0;

@@ -24,7 +24,8 @@ using fh::test::read_golden;
 
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // 24 KiB: a record of ~18 KB
-using DeviceFlash = fh::RamFlash<2 * kSlot, kSector>;
+constexpr size_t kLogSectors = 4;      // the event log after the slots, as on the devices
+using DeviceFlash = fh::RamFlash<2 * kSlot + kLogSectors * kSector, kSector>;
 
 constexpr uint8_t kSecret[fh::kUnlockSecretBytes] = {
     0x5e, 0x11, 0xa3, 0x07, 0x9c, 0x42, 0xd8, 0x6b, 0x2f, 0x90, 0x14, 0xe7, 0x3a, 0xc5, 0x58, 0x01,
@@ -131,7 +132,8 @@ TEST(Device, InfoCalibrationWriteRebootAndReplay) {
   const fiberhand_v1_Reply& info = link->send(command(1, fiberhand_v1_Command_get_info_tag));
   EXPECT_EQ(info.id, 1U);
   EXPECT_EQ(info.which_kind, fiberhand_v1_Reply_info_tag);
-  EXPECT_STREQ(info.kind.info.firmware_version, "0.1.0");
+  EXPECT_STREQ(info.kind.info.firmware_version, "test");  // the identity's, as given
+  EXPECT_STREQ(info.kind.info.build_id, "test");
   EXPECT_EQ(info.kind.info.link_max_payload, fh::kLinkMaxPayload);
 
   fiberhand_v1_Command inject = command(2, fiberhand_v1_Command_inject_tag);
@@ -420,4 +422,277 @@ TEST(Device, RetriesAreAnsweredOnceStreamingEqualsInjectAndBadFramesAreRefused) 
   const uint8_t junk[5] = {0xFF, 0xFF, 0xFF, 0xFF, 0xFF};
   EXPECT_EQ(s.device->stream_frame(junk, sizeof junk, pose, sizeof pose), 0U);
   EXPECT_EQ(s.device->stats().stream_frames_refused, 2U);
+}
+
+// --- identity, calibration state, the event log, counters since boot.
+namespace {
+
+std::vector<uint8_t> sha256_of(const std::vector<uint8_t>& data) {
+  fh::Sha256 h;  // mbedtls; held to RFC 4231 and hashlib in test_unlock.cpp
+  h.update(data.data(), data.size());
+  uint8_t d[fh::kDigestBytes];
+  h.finish(d);
+  return std::vector<uint8_t>(d, d + sizeof d);
+}
+
+template <typename Bytes>  // a nanopb bytes field
+std::vector<uint8_t> bytes_of(const Bytes& a) {
+  return std::vector<uint8_t>(a.bytes, a.bytes + a.size);
+}
+
+fiberhand_v1_DeviceInfo info_of(Bench* b) {
+  const fiberhand_v1_Reply& r = b->link->send(command(b->next_id++, fiberhand_v1_Command_get_info_tag));
+  EXPECT_EQ(r.which_kind, fiberhand_v1_Reply_info_tag);
+  return r.kind.info;
+}
+
+// The whole log, page by page as a host reads it; pages counts the replies.
+std::vector<fiberhand_v1_DeviceEvent> read_log(Link* link, uint32_t* next_id, int* pages = nullptr,
+                                               fiberhand_v1_EventLog* meta = nullptr) {
+  std::vector<fiberhand_v1_DeviceEvent> out;
+  uint32_t from = 0;
+  for (int page = 0; page < 100; ++page) {
+    fiberhand_v1_Command c = command((*next_id)++, fiberhand_v1_Command_get_log_tag);
+    c.kind.get_log.from_sequence = from;
+    const fiberhand_v1_Reply& r = link->send(c);
+    EXPECT_EQ(r.error, fiberhand_v1_ErrorCode_ERROR_NONE);
+    EXPECT_EQ(r.which_kind, fiberhand_v1_Reply_log_tag);
+    const fiberhand_v1_EventLog& log = r.kind.log;
+    if (meta != nullptr) *meta = log;
+    if (pages != nullptr) *pages = page + 1;
+    EXPECT_LE(log.events_count, fh::kLogPage);
+    for (pb_size_t i = 0; i < log.events_count; ++i) {
+      EXPECT_GE(log.events[i].sequence, from);
+      if (!out.empty()) {
+        EXPECT_EQ(log.events[i].sequence, out.back().sequence + 1);
+      }
+      out.push_back(log.events[i]);
+    }
+    if (log.events_count == 0) break;
+    from = log.events[log.events_count - 1].sequence + 1;
+    if (from >= log.next_sequence) break;
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(DeviceIdentity, InfoSaysWhetherACalibrationIsLoadedItsSequenceSizeAndDigest) {
+  Bench b;
+  fiberhand_v1_DeviceInfo info = info_of(&b);
+  EXPECT_EQ(info.calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_EMPTY);
+  EXPECT_EQ(info.calibration_sequence, 0U);
+  EXPECT_EQ(info.calibration_bytes, 0U);
+  EXPECT_EQ(info.calibration_sha256.size, 0U);
+  EXPECT_EQ(info.factory_sha256.size, 0U);
+  EXPECT_EQ(info.boot, 1U);
+
+  const std::vector<uint8_t> rec = calibration_golden();
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+  ASSERT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_NONE);
+  info = info_of(&b);
+  EXPECT_EQ(info.calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED);
+  EXPECT_EQ(info.calibration_sequence, 1U);
+  EXPECT_EQ(info.calibration_bytes, rec.size());
+  EXPECT_EQ(bytes_of(info.calibration_sha256),
+            sha256_of(rec));
+  // The factory digest is parse_calibration's.
+  fh::Calibration cal{};
+  fh::TableStatus ts = fh::TableStatus::kOk;
+  ASSERT_EQ(fh::parse_calibration(rec.data(), rec.size(), identity().glove_id, &cal, &ts),
+            fh::CalibrationStatus::kOk);
+  ASSERT_EQ(info.factory_sha256.size, fh::kFactoryDigestBytes);
+  EXPECT_EQ(std::memcmp(info.factory_sha256.bytes, cal.factory_digest, fh::kFactoryDigestBytes), 0);
+
+  // A refused write changes none of it; a user-level rewrite moves sequence and digest.
+  std::vector<uint8_t> bad = rec;
+  bad[bad.size() / 3] ^= 0x40;
+  EXPECT_NE(write(&b, bad), fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_EQ(info_of(&b).calibration_sequence, 1U);
+  std::vector<uint8_t> user = rec;  // a new hand length: 190 mm (zigzag Q15.16)
+  user.push_back(0x38);
+  for (uint8_t v : varint(uint64_t{190} << 17)) user.push_back(v);
+  ASSERT_EQ(write(&b, user), fiberhand_v1_ErrorCode_ERROR_NONE);
+  info = info_of(&b);
+  EXPECT_EQ(info.calibration_sequence, 2U);
+  EXPECT_EQ(info.calibration_bytes, user.size());
+  EXPECT_EQ(bytes_of(info.calibration_sha256),
+            sha256_of(user));
+  EXPECT_EQ(std::memcmp(info.factory_sha256.bytes, cal.factory_digest, fh::kFactoryDigestBytes), 0);
+
+  // A reboot: the same record, the next boot.
+  auto device = std::make_unique<fh::Device>(b.flash.get(), kSlot, identity());
+  ASSERT_EQ(device->boot(), fh::StoreStatus::kOk);
+  b.link->device = device.get();
+  info = info_of(&b);
+  EXPECT_EQ(info.calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED);
+  EXPECT_EQ(info.calibration_sequence, 2U);
+  EXPECT_EQ(info.boot, 2U);
+  b.link->device = b.device.get();
+}
+
+TEST(DeviceIdentity, AStoredRecordThisFirmwareRefusesIsUnusableAndSaysWhy) {
+  auto flash = std::make_unique<DeviceFlash>();
+  std::vector<uint8_t> rec = calibration_golden();
+  rec[0] ^= 0xFF;  // no longer a CalibrationRecord; the store itself holds it intact
+  {
+    fh::CalibrationStore store(flash.get(), kSlot, identity().glove_id);
+    ASSERT_EQ(store.mount(), fh::StoreStatus::kEmpty);
+    ASSERT_EQ(store.write(rec.data(), rec.size()), fh::StoreStatus::kOk);
+  }
+  auto device = std::make_unique<fh::Device>(flash.get(), kSlot, identity());
+  EXPECT_EQ(device->boot(), fh::StoreStatus::kVerifyFailed);
+  EXPECT_FALSE(device->calibrated());
+  Link link{device.get(), {}, {}};
+  const fiberhand_v1_Reply& r = link.send(command(1, fiberhand_v1_Command_get_info_tag));
+  const fiberhand_v1_DeviceInfo& info = r.kind.info;
+  EXPECT_EQ(info.calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_UNUSABLE);
+  EXPECT_EQ(info.calibration_sequence, 1U);
+  EXPECT_EQ(info.calibration_bytes, rec.size());
+  EXPECT_EQ(bytes_of(info.calibration_sha256),
+            sha256_of(rec));
+  EXPECT_EQ(info.factory_sha256.size, 0U);
+  uint32_t id = 2;
+  const std::vector<fiberhand_v1_DeviceEvent> events = read_log(&link, &id);
+  ASSERT_EQ(events.size(), 1U);
+  EXPECT_EQ(events[0].kind, fiberhand_v1_EventKind_EVENT_BOOT);
+  EXPECT_EQ(events[0].calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_UNUSABLE);
+  EXPECT_STREQ(events[0].message, "stored calibration unusable: not a calibration record");
+}
+
+TEST(DeviceLog, BootWritesRefusalsUnlocksAndResetsAreLoggedInOrderAcrossReboots) {
+  Bench b;
+  fh::test::test_uptime() = 1234;
+  const std::vector<uint8_t> rec = calibration_golden();
+  EXPECT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_LOCKED);  // 2: refused, locked
+  uint8_t wrong[fh::kUnlockSecretBytes];
+  std::memcpy(wrong, kSecret, sizeof wrong);
+  wrong[0] ^= 1;
+  EXPECT_EQ(unlock(b.link.get(), wrong), fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);  // 3
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);  // 4
+  fh::test::test_uptime() = (uint64_t{1} << 33) + 5;  // past 32 bits of milliseconds
+  ASSERT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_NONE);  // 5: written
+  EXPECT_EQ(write_record(b.link.get(), rec, 0x12345678U),
+            fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID);  // 6: CRC refused
+  b.link->send(command(b.next_id++, fiberhand_v1_Command_reset_tag));  // 7
+  // Protocol slips that are not write attempts or unlock attempts: not logged.
+  fiberhand_v1_Command u = command(b.next_id++, fiberhand_v1_Command_unlock_tag);
+  EXPECT_EQ(b.link->send(u).error, fiberhand_v1_ErrorCode_ERROR_UNLOCK_FAILED);
+  fiberhand_v1_Command chunk = command(b.next_id++, fiberhand_v1_Command_write_calibration_tag);
+  chunk.kind.write_calibration.which_step = fiberhand_v1_WriteCalibration_chunk_tag;
+  EXPECT_EQ(b.link->send(chunk).error, fiberhand_v1_ErrorCode_ERROR_CHUNK_OUT_OF_ORDER);
+  // A begin with a size out of range is a refused write: 8.
+  fiberhand_v1_Command begin = command(b.next_id++, fiberhand_v1_Command_write_calibration_tag);
+  begin.kind.write_calibration.which_step = fiberhand_v1_WriteCalibration_begin_tag;
+  begin.kind.write_calibration.step.begin.length = 1U << 20;
+  EXPECT_EQ(b.link->send(begin).error, fiberhand_v1_ErrorCode_ERROR_MALFORMED);
+
+  int pages = 0;
+  fiberhand_v1_EventLog meta{};
+  std::vector<fiberhand_v1_DeviceEvent> ev = read_log(b.link.get(), &b.next_id, &pages, &meta);
+  ASSERT_EQ(ev.size(), 8U);
+  EXPECT_EQ(pages, 1);
+  EXPECT_TRUE(meta.persistent);
+  EXPECT_EQ(meta.capacity, (kLogSectors - 1) * (kSector / fh::kLogRecordBytes));
+  EXPECT_EQ(meta.first_sequence, 1U);
+  EXPECT_EQ(meta.next_sequence, 9U);
+  for (size_t i = 0; i < ev.size(); ++i) {
+    EXPECT_EQ(ev[i].sequence, i + 1);
+    EXPECT_EQ(ev[i].boot, 1U);
+    EXPECT_NE(ev[i].message[0], '\0');
+  }
+  EXPECT_EQ(ev[0].kind, fiberhand_v1_EventKind_EVENT_BOOT);
+  EXPECT_EQ(ev[0].calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_EMPTY);
+  EXPECT_EQ(ev[0].uptime_ms, 0U);
+  EXPECT_EQ(ev[1].kind, fiberhand_v1_EventKind_EVENT_CALIBRATION_REFUSED);
+  EXPECT_EQ(ev[1].error, fiberhand_v1_ErrorCode_ERROR_LOCKED);
+  EXPECT_EQ(ev[1].uptime_ms, 1234U);
+  EXPECT_STREQ(ev[1].message, "factory calibration is write-protected: unlock with the station key");
+  EXPECT_EQ(ev[2].kind, fiberhand_v1_EventKind_EVENT_UNLOCK_FAILED);
+  EXPECT_EQ(ev[2].unlock_failures, 1U);
+  EXPECT_EQ(ev[3].kind, fiberhand_v1_EventKind_EVENT_UNLOCKED);
+  EXPECT_EQ(ev[4].kind, fiberhand_v1_EventKind_EVENT_CALIBRATION_WRITTEN);
+  EXPECT_EQ(ev[4].calibration_sequence, 1U);
+  EXPECT_EQ(ev[4].calibration_bytes, rec.size());
+  EXPECT_EQ(ev[4].uptime_ms, (uint64_t{1} << 33) + 5);
+  const std::vector<uint8_t> digest = sha256_of(rec);
+  EXPECT_EQ(bytes_of(ev[4].calibration_sha256_prefix),
+            std::vector<uint8_t>(digest.begin(), digest.begin() + 16));
+  EXPECT_EQ(ev[5].kind, fiberhand_v1_EventKind_EVENT_CALIBRATION_REFUSED);
+  EXPECT_EQ(ev[5].error, fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID);
+  EXPECT_STREQ(ev[5].message, "calibration CRC mismatch");
+  EXPECT_EQ(bytes_of(ev[5].calibration_sha256_prefix),
+            std::vector<uint8_t>(digest.begin(), digest.begin() + 16));
+  EXPECT_EQ(ev[6].kind, fiberhand_v1_EventKind_EVENT_RESET);
+  EXPECT_EQ(ev[7].kind, fiberhand_v1_EventKind_EVENT_CALIBRATION_REFUSED);
+  EXPECT_EQ(ev[7].error, fiberhand_v1_ErrorCode_ERROR_MALFORMED);
+  EXPECT_EQ(ev[7].calibration_bytes, 1U << 20);
+  EXPECT_EQ(ev[7].calibration_sha256_prefix.size, 0U);
+
+  // Reboots: each adds a boot event; the log pages over several replies.
+  for (int k = 0; k < 12; ++k) {
+    auto again = std::make_unique<fh::Device>(b.flash.get(), kSlot, identity());
+    ASSERT_EQ(again->boot(), fh::StoreStatus::kOk);
+    b.device = std::move(again);
+    b.link->device = b.device.get();
+  }
+  ev = read_log(b.link.get(), &b.next_id, &pages, &meta);
+  ASSERT_EQ(ev.size(), 20U);
+  EXPECT_EQ(pages, 3);
+  EXPECT_EQ(ev.back().kind, fiberhand_v1_EventKind_EVENT_BOOT);
+  EXPECT_EQ(ev.back().boot, 13U);
+  EXPECT_EQ(ev.back().calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED);
+  EXPECT_EQ(ev.back().calibration_sequence, 1U);
+  EXPECT_STREQ(ev.back().message, "calibration loaded");
+  EXPECT_EQ(info_of(&b).boot, 13U);
+  fh::test::test_uptime() = 0;
+}
+
+TEST(DeviceCounters, CountersRunSinceBootAcrossCalibrationCommits) {
+  Bench b;
+  const std::vector<uint8_t> rec = calibration_golden();
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+  ASSERT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_NONE);
+  const std::vector<uint8_t> blob = read_golden("shape.bin");
+  const uint8_t* p = blob.data() + 6;
+  get<uint16_t>(p);
+  fiberhand_v1_Command inject = command(0, fiberhand_v1_Command_inject_tag);
+  auto frames = [&](int n, int64_t t0) {
+    for (int f = 0; f < n; ++f) {
+      inject.id = b.next_id++;
+      inject.kind.inject = fiberhand_v1_DeviceWavelengthFrame{};
+      read_frame(&p, &inject.kind.inject);
+      inject.kind.inject.t_ns = (t0 + f) * 16'666'667;
+      ASSERT_EQ(b.link->send(inject).error, fiberhand_v1_ErrorCode_ERROR_NONE);
+    }
+  };
+  frames(3, 0);
+  // A new wearer (user part only): the commit replaces the pipeline.
+  std::vector<uint8_t> user = rec;
+  user.push_back(0x38);
+  for (uint8_t v : varint(uint64_t{190} << 17)) user.push_back(v);
+  ASSERT_EQ(write(&b, user), fiberhand_v1_ErrorCode_ERROR_NONE);
+  frames(2, 10);
+  fh::test::test_uptime() = 4321;
+  const fiberhand_v1_Reply& r = b.link->send(command(b.next_id++, fiberhand_v1_Command_get_counters_tag));
+  EXPECT_EQ(r.kind.counters.frames_processed, 5U);
+  EXPECT_EQ(r.kind.counters.frames_solved, 5U);
+  EXPECT_EQ(r.kind.counters.uptime_ms, 4321U);
+  EXPECT_GT(r.kind.counters.commands, 10U);
+  EXPECT_EQ(r.kind.counters.log_write_failures, 0U);
+  fh::test::test_uptime() = 0;
+}
+
+TEST(DeviceLog, AFlashWithoutRoomForTheLogSaysSo) {
+  auto flash = std::make_unique<fh::RamFlash<2 * kSlot, kSector>>();
+  auto device = std::make_unique<fh::Device>(flash.get(), kSlot, identity());
+  EXPECT_EQ(device->boot(), fh::StoreStatus::kEmpty);
+  Link link{device.get(), {}, {}};
+  uint32_t id = 1;
+  fiberhand_v1_EventLog meta{};
+  EXPECT_TRUE(read_log(&link, &id, nullptr, &meta).empty());
+  EXPECT_FALSE(meta.persistent);
+  EXPECT_EQ(meta.capacity, 0U);
+  const fiberhand_v1_Reply& r = link.send(command(id++, fiberhand_v1_Command_get_info_tag));
+  EXPECT_EQ(r.kind.info.boot, 0U);
 }

@@ -20,10 +20,17 @@ inline void counter_random(uint8_t* out, size_t n) {
   }
 }
 
-// The glove of the checked-in goldens (FH-L1-0042, right hand), firmware 0.1.0.
+// A clock the tests move by hand: milliseconds since "boot".
+inline uint64_t& test_uptime() {
+  static uint64_t ms = 0;
+  return ms;
+}
+inline uint64_t test_uptime_ms() { return test_uptime(); }
+
+// The glove of the checked-in goldens (FH-L1-0042, right hand), firmware "test".
 inline DeviceIdentity golden_glove_identity(const char* hardware, const char* build,
                                             const uint8_t* secret, RandomFn random) {
-  DeviceIdentity id{hardware, "0.1.0", build, {}, false, secret, random};
+  DeviceIdentity id{hardware, "test", build, {}, false, secret, random, test_uptime_ms};
   const char glove[] = "FH-L1-0042";
   std::memcpy(id.glove_id, glove, sizeof glove - 1);
   return id;

@@ -199,6 +199,8 @@ uint64_t counter_now() {
   return (uint64_t{wraps} << 24) + (kReload - value);
 }
 
+uint64_t uptime_ms() { return counter_now() / (kSysClockHz / 1000); }
+
 void stack_repaint() {
   uint32_t* sp = nullptr;
   __asm__ volatile("mov %0, sp" : "=r"(sp));

@@ -42,6 +42,8 @@ void uart_write(const uint8_t* data, size_t n);  // waits for room
 // --- SysTick on the processor clock, extended to 64 bits by its interrupt.
 void counter_start();
 uint64_t counter_now();
+// Milliseconds since counter_start (the device's uptime).
+uint64_t uptime_ms();
 
 // --- the main stack (mps2.ld: __stack_bottom .. __stack_top), painted at reset.
 // Paint the unused part again (below the caller's frame, minus a margin).

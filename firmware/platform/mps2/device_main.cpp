@@ -7,9 +7,10 @@
 //     -semihosting-config enable=on,target=native,arg=fiberhand-mps2,arg=--flash,arg=FILE[,...]
 //
 // Arguments (semihosting): --flash FILE [--glove-id ID] [--left]
-// [--secret-file FILE] [--entropy FILE] [--power-cut-after N].
-// FILE is the calibration flash (semihost_flash.hpp: created erased, written
-// through). --secret-file: the unlock secret as 64 hex digits, standing in for
+// [--secret-file FILE] [--entropy FILE] [--power-cut-after N], or --version.
+// FILE is the device's flash, the calibration slots and the event log's
+// sectors (semihost_flash.hpp: created erased, written through; an image from
+// before the log is extended). --secret-file: the unlock secret as 64 hex digits, standing in for
 // the OTP or read-protected sector it is provisioned into on a real part.
 // --entropy (default /dev/urandom of the host): the challenges' random bytes,
 // standing in for the MCU's TRNG (nRF5340's RNG, STM32U5's RNG). Exit codes:
@@ -18,6 +19,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "common/build_info.hpp"
 #include "device/device.hpp"
 #include "device/link_server.hpp"
 #include "platform/mps2/board.hpp"
@@ -27,6 +29,8 @@ namespace {
 
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // 24 KiB per calibration slot, as on x86
+constexpr size_t kLogSectors = 4;      // the event log, as on x86
+constexpr size_t kFlashBytes = 2 * kSlot + kLogSectors * kSector;  // 64 KiB
 constexpr int kMaxArgs = 16;
 
 int g_entropy = -1;
@@ -60,7 +64,7 @@ bool parse_count(const char* s, size_t* out) {
 int usage() {
   fh::mps2::print(
       "usage: fiberhand-mps2 --flash FILE [--glove-id ID] [--left] [--secret-file FILE] "
-      "[--entropy FILE] [--power-cut-after N]\n");
+      "[--entropy FILE] [--power-cut-after N] | --version\n");
   return 2;
 }
 
@@ -72,8 +76,8 @@ uint8_t g_secret[fh::kUnlockSecretBytes];
 int fh::mps2::app_main() {
   const char* argv[kMaxArgs] = {};
   const int argc = fh::mps2::sh_arguments(g_args, sizeof g_args, argv, kMaxArgs);
-  fh::DeviceIdentity id{"FH-MCU mps2-an386 QEMU", "0.1.0", "mps2-an386", {}, false, nullptr,
-                        fill_random};
+  fh::DeviceIdentity id{"FH-MCU mps2-an386 QEMU", fh::kFirmwareVersion, fh::kBuildId, {}, false,
+                        nullptr, fill_random, fh::mps2::uptime_ms};
   const char* flash_path = nullptr;
   const char* glove = "FH-L1-0001";
   const char* entropy = "/dev/urandom";
@@ -98,6 +102,13 @@ int fh::mps2::app_main() {
     } else if (std::strcmp(argv[i], "--power-cut-after") == 0 && has_value) {
       if (!parse_count(argv[++i], &cut_after)) return usage();
       cut = true;
+    } else if (std::strcmp(argv[i], "--version") == 0) {
+      fh::mps2::print("fiberhand-mps2 ");
+      fh::mps2::print(fh::kFirmwareVersion);
+      fh::mps2::print(" (");
+      fh::mps2::print(fh::kBuildId);
+      fh::mps2::print(")\n");
+      return 0;
     } else {
       return usage();
     }
@@ -116,11 +127,12 @@ int fh::mps2::app_main() {
     fh::mps2::print("fiberhand-mps2: cannot open the entropy source\n");
     return 2;
   }
-  static fh::mps2::SemihostFlash flash(flash_path, 2 * kSlot, kSector);
+  static fh::mps2::SemihostFlash flash(flash_path, kFlashBytes, kSector);
   if (!flash.ok()) {
-    fh::mps2::print("fiberhand-mps2: cannot use the flash file as a 48 KiB flash image\n");
+    fh::mps2::print("fiberhand-mps2: cannot use the flash file as a 64 KiB flash image\n");
     return 2;
   }
+  fh::mps2::counter_start();  // the uptime of events and counters
   static fh::Device device(&flash, kSlot, id);
   const fh::StoreStatus boot = device.boot();
   if (cut) flash.die_after(cut_after);

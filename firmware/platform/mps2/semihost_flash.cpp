@@ -13,12 +13,19 @@ constexpr int kPowerCutExit = 3;
 SemihostFlash::SemihostFlash(const char* path, size_t bytes, size_t sector)
     : bytes_(bytes), sector_(sector) {
   handle_ = sh_open(path, kUpdateBinary);
-  if (handle_ < 0) {
-    handle_ = sh_open(path, kCreateUpdateBinary);
-    if (handle_ < 0) return;
+  if (handle_ < 0) handle_ = sh_open(path, kCreateUpdateBinary);
+  if (handle_ < 0) return;
+  // Erased bytes from the image's end to the flash's: all of it when new, the
+  // event log's sectors for an image from before them.
+  const long have = sh_length(handle_);
+  if (have >= 0 && static_cast<size_t>(have) < bytes_) {
     uint8_t erased[kBlock];
     for (uint8_t& b : erased) b = 0xFF;
-    for (size_t at = 0; at < bytes_; at += kBlock) {
+    if (!sh_seek(handle_, static_cast<size_t>(have))) {
+      handle_ = -1;
+      return;
+    }
+    for (size_t at = static_cast<size_t>(have); at < bytes_; at += kBlock) {
       const size_t n = bytes_ - at < kBlock ? bytes_ - at : kBlock;
       if (!sh_write(handle_, erased, n)) {
         handle_ = -1;

@@ -14,8 +14,9 @@ namespace fh::mps2 {
 
 class SemihostFlash final : public Flash {
  public:
-  // Opens path, creating an erased image of `bytes` when it does not exist;
-  // ok() is false when it cannot be opened or has another size.
+  // Opens path, creating an erased image of `bytes` when it does not exist
+  // (a smaller, older image is extended with erased bytes); ok() is false
+  // when it cannot be opened or is larger.
   SemihostFlash(const char* path, size_t bytes, size_t sector);
   SemihostFlash(const SemihostFlash&) = delete;
   SemihostFlash& operator=(const SemihostFlash&) = delete;

@@ -4,6 +4,7 @@
 //
 //   fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left]
 //                    [--secret-file FILE] [--power-cut-after N]
+//   fiberhand-fw-sim --version | --help
 //
 // --secret-file FILE: the device's unlock secret (64 hex digits), as the
 // factory provisions it; without it the factory calibration cannot be
@@ -12,9 +13,11 @@
 // operations on the flash, as a power cut would (tests of the store).
 //
 // PORT 0 picks a free port; the process prints "listening on HOST:PORT" once
-// it accepts connections (one client at a time). FILE is the calibration
-// flash (created erased when missing), so a calibration written survives a
-// restart and a process killed mid-write leaves what a power cut would.
+// it accepts connections (one client at a time). FILE is the device's flash
+// (created erased when missing): the two calibration slots, then the event
+// log's sectors, so a calibration written and the log survive a restart and
+// a process killed mid-write leaves what a power cut would. An image from
+// before the log (48 KiB) is extended with erased sectors.
 // The link itself (frames, commands, streamed frames, NAKs) is
 // device/link_server.hpp, shared with the MPS2 board's UART main.
 #include <arpa/inet.h>
@@ -24,12 +27,15 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <time.h>
+
 #include <cerrno>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 
+#include "common/build_info.hpp"
 #include "device/device.hpp"
 #include "device/link_server.hpp"
 #include "platform/x86/file_flash.hpp"
@@ -38,10 +44,22 @@ namespace {
 
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // 24 KiB per calibration slot
+constexpr size_t kLogSectors = 4;      // the event log: at least 255 events
+constexpr size_t kFlashBytes = 2 * kSlot + kLogSectors * kSector;  // 64 KiB
 
 constexpr const char* kUsage =
     "usage: fiberhand-fw-sim --listen HOST:PORT --flash FILE [--glove-id ID] [--left] "
-    "[--secret-file FILE] [--power-cut-after N]\n";
+    "[--secret-file FILE] [--power-cut-after N]\n"
+    "       fiberhand-fw-sim --version\n";
+
+timespec g_start;
+
+uint64_t uptime_ms() {
+  timespec now{};
+  clock_gettime(CLOCK_MONOTONIC, &now);
+  const int64_t ms = (now.tv_sec - g_start.tv_sec) * 1000 + (now.tv_nsec - g_start.tv_nsec) / 1000000;
+  return ms > 0 ? static_cast<uint64_t>(ms) : 0;
+}
 
 int usage() {
   std::fputs(kUsage, stderr);
@@ -93,7 +111,9 @@ bool read_secret(const char* path, uint8_t (&secret)[fh::kUnlockSecretBytes]) {
 int main(int argc, char** argv) {
   const char* listen_at = nullptr;
   const char* flash_path = nullptr;
-  fh::DeviceIdentity id{"FH-MCU x86 sim", "0.1.0", "x86-sim", {}, false, nullptr, fill_random};
+  clock_gettime(CLOCK_MONOTONIC, &g_start);
+  fh::DeviceIdentity id{"FH-MCU x86 sim", fh::kFirmwareVersion, fh::kBuildId, {}, false,
+                        nullptr, fill_random, uptime_ms};
   static uint8_t secret[fh::kUnlockSecretBytes];
   const char* glove = "FH-L1-0001";
   long long cut_after = -1;
@@ -121,6 +141,9 @@ int main(int argc, char** argv) {
     } else if (std::strcmp(argv[i], "--help") == 0 || std::strcmp(argv[i], "-h") == 0) {
       std::fputs(kUsage, stdout);
       return 0;
+    } else if (std::strcmp(argv[i], "--version") == 0) {
+      std::printf("fiberhand-fw-sim %s (%s)\n", fh::kFirmwareVersion, fh::kBuildId);
+      return 0;
     } else {
       return usage();
     }
@@ -143,10 +166,10 @@ int main(int argc, char** argv) {
     return 2;
   }
 
-  static fh::FileFlash flash(flash_path, 2 * kSlot, kSector);
+  static fh::FileFlash flash(flash_path, kFlashBytes, kSector);
   if (!flash.ok()) {
     std::fprintf(stderr, "fiberhand-fw-sim: cannot use %s as a %zu-byte flash image\n", flash_path,
-                 2 * kSlot);
+                 kFlashBytes);
     return 2;
   }
   static fh::Device device(&flash, kSlot, id);

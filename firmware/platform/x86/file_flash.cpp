@@ -16,22 +16,23 @@ bool seek(std::FILE* f, size_t addr) {
 FileFlash::FileFlash(const char* path, size_t bytes, size_t sector)
     : bytes_(bytes), sector_(sector) {
   file_ = std::fopen(path, "r+b");
-  if (file_ == nullptr) {
-    file_ = std::fopen(path, "w+b");
-    if (file_ == nullptr) return;
+  if (file_ == nullptr) file_ = std::fopen(path, "w+b");
+  if (file_ == nullptr) return;
+  // Erased bytes from the image's end to the flash's (all of it when new).
+  long have = std::fseek(file_, 0, SEEK_END) == 0 ? std::ftell(file_) : -1;
+  if (have >= 0 && static_cast<size_t>(have) < bytes_) {
     uint8_t erased[kBlock];
     for (uint8_t& b : erased) b = 0xFF;
-    for (size_t at = 0; at < bytes_; at += kBlock) {
+    for (size_t at = static_cast<size_t>(have); at < bytes_; at += kBlock) {
       const size_t n = bytes_ - at < kBlock ? bytes_ - at : kBlock;
       if (std::fwrite(erased, 1, n, file_) != n) {
-        std::fclose(file_);
-        file_ = nullptr;
-        return;
+        have = -1;
+        break;
       }
     }
-    std::fflush(file_);
+    if (have >= 0 && std::fflush(file_) == 0) have = std::ftell(file_);
   }
-  if (std::fseek(file_, 0, SEEK_END) != 0 || std::ftell(file_) != static_cast<long>(bytes_)) {
+  if (have != static_cast<long>(bytes_)) {
     std::fclose(file_);  // not an image of this flash
     file_ = nullptr;
   }

@@ -14,8 +14,9 @@ namespace fh {
 
 class FileFlash final : public Flash {
  public:
-  // Opens path, creating an erased image of `bytes` when it does not exist.
-  // ok() is false when the file cannot be opened or has another size.
+  // Opens path, creating an erased image of `bytes` when it does not exist;
+  // a smaller image (an older layout with fewer sectors) is extended with
+  // erased bytes. ok() is false when the file cannot be opened or is larger.
   FileFlash(const char* path, size_t bytes, size_t sector);
   ~FileFlash();
   FileFlash(const FileFlash&) = delete;
