@@ -11,7 +11,7 @@
     fiberhand replay SESSION.mcap [--out POSES.npz] [--compare] [--placement self|nominal]
                      [--multiplier 3]
     fiberhand device --port URL | --usb VID:PID[:SERIAL]
-                     info | counters | reset | read-calib OUT.pb
+                     info | log [--from SEQ] | counters | reset | read-calib OUT.pb
                      | write-calib CALIB.pb [--no-verify] | verify CALIB.pb
                      | replay SESSION.mcap [--out POSES.npz]
     fiberhand can-bridge --port URL [--session SESSION.mcap] [--interface I] [--channel C] ...
@@ -463,6 +463,7 @@ def _usb_link(selector: str | None) -> Any:
 
 
 def _cmd_device(args: argparse.Namespace) -> int:
+    from fiberhand.device import report
     from fiberhand.device.client import DeviceClient, DeviceError, session_frames
     from fiberhand.device.unlock import read_key
 
@@ -481,12 +482,19 @@ def _cmd_device(args: argparse.Namespace) -> int:
     try:
         with DeviceClient(args.port, timeout_s=args.timeout, link=_usb_link(args.usb)) as dev:
             if args.action == "info":
-                i = dev.info()
-                print(f"glove {i.glove_id.rstrip(bytes(1)).decode(errors='replace')} "
-                      f"({'left' if i.handedness == 2 else 'right'}), hardware "
-                      f"{i.hardware_version}, firmware {i.firmware_version} ({i.build_id}), "
-                      f"calibration schema {i.calibration_schema}, link payload "
-                      f"{i.link_max_payload} bytes")
+                for line in report.info_lines(dev.info()):
+                    print(line)
+            elif args.action == "log":
+                try:
+                    events, log = dev.log(args.from_sequence)
+                except DeviceError as exc:
+                    if exc.code == "ERROR_UNKNOWN_COMMAND":
+                        raise UserError(f"device: {exc}; this firmware keeps no event log "
+                                        "(it predates `device log`)") from exc
+                    raise
+                for e in events:
+                    print(report.event_line(e))
+                print(report.log_summary(log, len(events)))
             elif args.action == "counters":
                 c = dev.counters()
                 for field in c.DESCRIPTOR.fields:
@@ -660,8 +668,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds to wait for a reply (5)")
     v.add_argument("--quiet", action="store_true", help="no progress lines")
     vs = v.add_subparsers(dest="action", required=True, metavar="ACTION")
-    vs.add_parser("info", help="hardware, firmware, glove id")
-    vs.add_parser("counters", help="link and pipeline counters")
+    vs.add_parser("info", help="glove id, hardware, firmware version and build, the "
+                               "calibration's state (loaded or none, sequence, size, sha256)")
+    a = vs.add_parser("log", help="the device's event log, one line per event: boots, "
+                                  "calibration writes and refusals, unlocks, resets "
+                                  "(kept in the device's flash across power cuts)")
+    a.add_argument("--from", dest="from_sequence", type=int_range(0, 2**32 - 1), default=0,
+                   metavar="SEQ", help="only events from this sequence number on")
+    vs.add_parser("counters", help="link and pipeline counters since boot")
     vs.add_parser("reset", help="forget the previous frame")
     a = vs.add_parser("read-calib", help="save the device's calibration record")
     a.add_argument("file", type=output_file, metavar="OUT.pb")

@@ -1,5 +1,5 @@
 """Talking to a device over the link: `DeviceClient` (info, calibration, unlock,
-replay, streaming, counters).
+replay, streaming, counters, event log).
 
 The port is anything pyserial's ``serial_for_url`` opens: a serial device
 path (``/dev/ttyACM0``) or ``socket://host:port`` (the x86 device process,
@@ -158,6 +158,24 @@ class DeviceClient:
 
     def counters(self) -> Any:
         return self.call(get_counters=_pb().GetCounters()).counters
+
+    def log(self, from_sequence: int = 0) -> tuple[list[Any], Any]:
+        """The device's event log from ``from_sequence`` on, oldest first, read page by
+        page (8 events a reply); returns the events and the last reply's EventLog
+        (next_sequence, first_sequence, capacity, persistent). A firmware without
+        the log refuses with ERROR_UNKNOWN_COMMAND (DeviceError)."""
+        pb = _pb()
+        events: list[Any] = []
+        start = from_sequence
+        # Bounded: each page moves on by at least one event; the device's ring
+        # holds at most 4096 records (firmware/store/event_log.hpp kLogMaxSlots).
+        for _ in range(4096 // 8 + 1):
+            page = self.call(get_log=pb.GetLog(from_sequence=start)).log
+            events.extend(page.events)
+            if not page.events or page.events[-1].sequence + 1 >= page.next_sequence:
+                break
+            start = page.events[-1].sequence + 1
+        return events, page
 
     def reset(self) -> None:
         self.call(reset=_pb().Reset())

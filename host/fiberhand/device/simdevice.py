@@ -19,6 +19,7 @@ class SimDevice:
 
     def __init__(self, flash: Path, glove_id: str, station_key: bytes | None,
                  *extra: str) -> None:
+        self.flash = flash
         args = [str(firmware_binary("fiberhand-fw-sim")), "--listen", "127.0.0.1:0", "--flash",
                 str(flash), "--glove-id", glove_id]
         if station_key is not None:

@@ -330,3 +330,148 @@ def test_the_device_process_refuses_bad_arguments(tmp_path: Path, args: list[str
     shown = subprocess.run([str(firmware_binary("fiberhand-fw-sim")), "--help"],
                            capture_output=True, text=True, timeout=60)
     assert shown.returncode == 0 and shown.stdout.startswith("usage: fiberhand-fw-sim")
+
+
+def test_info_and_log_say_the_calibration_state_its_writes_and_refusals(
+        tmp_path: Path, device: SimDevice, capsys: pytest.CaptureFixture[str]) -> None:
+    """`device info` before and after a write (the digest is hashlib's of the bytes
+    written), a refused write in `device log` with its reason, and a restart's boot."""
+    import hashlib
+
+    from fiberhand.cli import main
+
+    record = calibration_record(GLOVE_ID, TABLES, scale_hand(190.0), GLOVE.hub.placement,
+                                190.0, 85.0)
+    calib = tmp_path / "calib.pb"
+    calib.write_bytes(record)
+    corrupted = bytearray(record)
+    corrupted[len(record) // 2] ^= 0x01  # inside a tunnel table: its own CRC fails
+    bad = tmp_path / "bad.pb"
+    bad.write_bytes(bytes(corrupted))
+    key = tmp_path / "station.key"
+    key.write_text(STATION_KEY.hex())
+    port = ["device", "--port", device.url]
+    assert main([*port, "info"]) == 0
+    out = capsys.readouterr().out
+    assert "calibration: none" in out and "boot 1 " in out
+    assert main([*port, "--quiet", "write-calib", str(calib), "--station-key", str(key)]) == 0
+    capsys.readouterr()
+    assert main([*port, "--quiet", "write-calib", str(bad), "--no-verify"]) == 2
+    assert "tunnel table CRC mismatch (ERROR_CALIBRATION_INVALID)" in capsys.readouterr().err
+    assert main([*port, "info"]) == 0
+    out = capsys.readouterr().out
+    digest = hashlib.sha256(record).hexdigest()
+    assert (f"calibration: loaded, sequence 1, {len(record)} bytes, sha256 {digest}"
+            in out.splitlines())
+    assert "factory part sha256 " in out
+
+    assert main([*port, "log"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    events, summary = lines[:-1], lines[-1]
+    assert len(events) == 4, lines
+    assert [int(line.split()[0]) for line in events] == [1, 2, 3, 4]
+    assert "boot: no calibration stored" in events[0]
+    assert "unlocked" in events[1]
+    assert "calibration written: factory part changed" in events[2]
+    assert f"sequence 1, {len(record)} bytes, sha256 {digest[:32]}..." in events[2]
+    bad_digest = hashlib.sha256(bytes(corrupted)).hexdigest()
+    assert ("calibration refused (ERROR_CALIBRATION_INVALID): tunnel table CRC mismatch; "
+            f"{len(record)} bytes, sha256 {bad_digest[:32]}...") in events[3]
+    assert "events 1..4 in flash, kept across power cuts" in summary
+
+    # A restart: the log goes on with the second boot, which found the calibration.
+    device.stop()
+    again = sim_device(device.flash)
+    try:
+        port = ["device", "--port", again.url]
+        assert main([*port, "log", "--from", "4"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert len(lines) == 3
+        assert lines[0].split()[0] == "4"
+        assert lines[1].split()[:3] == ["5", "boot", "2"]
+        assert f"boot: calibration loaded; sequence 1, {len(record)} bytes" in lines[1]
+        assert main([*port, "info"]) == 0
+        assert "boot 2 " in capsys.readouterr().out
+    finally:
+        again.stop()
+
+
+def test_a_power_cut_while_an_event_is_appended_loses_at_most_that_event(
+        tmp_path: Path) -> None:
+    """The device process dies (--power-cut-after N) at every byte of the reset
+    event's 48-byte record: after a restart the log reads back whole, in order,
+    with the reset only when all of it was written."""
+    flash = tmp_path / "flash.bin"
+    first = sim_device(flash)
+    try:
+        with DeviceClient(first.url) as client:
+            client.write_calibration(record_for_hand(180.0), station_key=STATION_KEY)
+            before, _ = client.log()
+    finally:
+        first.stop()
+    image = flash.read_bytes()
+    kinds_before = [e.kind for e in before] + [pb.EVENT_BOOT]  # the cutting run's boot
+    with_reset = 0
+    for cut in range(0, 49):
+        flash.write_bytes(image)
+        cutting = sim_device(flash, GLOVE_ID, "--power-cut-after", str(cut))
+        try:
+            with DeviceClient(cutting.url, timeout_s=2.0) as client:
+                client.reset()
+        except DeviceError:
+            pass  # the supply dropped
+        if cutting.proc.poll() is None:
+            cutting.stop()
+        assert cutting.proc.wait(timeout=10) == (3 if cut < 48 else -9), f"cut after {cut}"
+        after = sim_device(flash)
+        try:
+            with DeviceClient(after.url) as client:
+                events, log = client.log()
+        finally:
+            after.stop()
+        kinds = [e.kind for e in events]
+        # Every event whole and in order: the boots, the write, maybe the reset, this boot.
+        assert [e.sequence for e in events] == list(range(1, len(events) + 1)), f"cut {cut}"
+        assert kinds[:len(kinds_before)] == kinds_before, f"cut after {cut}"
+        tail = kinds[len(kinds_before):]
+        assert tail in ([pb.EVENT_BOOT], [pb.EVENT_RESET, pb.EVENT_BOOT]), f"cut after {cut}"
+        if tail[0] == pb.EVENT_RESET:
+            with_reset += 1
+            # A record is whole when the bytes not yet written were erased-flash 0xFF anyway.
+            assert cut >= 44, f"cut after {cut}: a reset that was not written"
+        assert log.next_sequence == len(events) + 1
+    assert with_reset >= 1
+
+
+def record_for_hand(length_mm: float) -> bytes:
+    return calibration_record(GLOVE_ID, TABLES, scale_hand(length_mm), GLOVE.hub.placement,
+                              length_mm, 85.0)
+
+
+def test_every_firmware_program_says_its_version_and_build(tmp_path: Path,
+                                                          device: SimDevice) -> None:
+    """--version of fiberhand-fw-sim, fh_replay and fh_bench: the project version in
+    firmware/CMakeLists.txt and one build id, which `device info` reports too."""
+    import re
+    import subprocess
+
+    from fiberhand.firmware.replay import REPO, firmware_binary
+
+    cmake = (REPO / "firmware" / "CMakeLists.txt").read_text()
+    found = re.search(r"project\(fiberhand_firmware VERSION (\S+)", cmake)
+    assert found is not None
+    version = found.group(1)
+    lines = {}
+    for name in ("fiberhand-fw-sim", "fh_replay", "fh_bench"):
+        proc = subprocess.run([str(firmware_binary(name)), "--version"], capture_output=True,
+                              text=True, timeout=60)
+        assert proc.returncode == 0, name
+        got = re.fullmatch(rf"{re.escape(name)} (\S+) \((\S+)\)\n", proc.stdout)
+        assert got is not None, proc.stdout
+        lines[name] = got.groups()
+    assert len(set(lines.values())) == 1, lines
+    assert lines["fh_replay"][0] == version
+    build = lines["fh_replay"][1]
+    with DeviceClient(device.url) as client:
+        info = client.info()
+    assert (info.firmware_version, info.build_id) == (version, build)
