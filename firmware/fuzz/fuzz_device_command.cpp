@@ -12,7 +12,12 @@
 //  - a calibrated device stays calibrated (a bad write never replaces the
 //    active record), and an accepted commit leaves it calibrated;
 //  - a chunk read while no commit was tried is the golden record's bytes, and
-//    an uncalibrated device returns no chunk.
+//    an uncalibrated device returns no chunk;
+//  - every command appends at most one event to the log, an accepted commit
+//    exactly one; a GetLog page holds at most 8 events, ascending, from the
+//    sequence asked and below next_sequence;
+//  - DeviceInfo's calibration state is loaded exactly when the device is
+//    calibrated, with the record's sequence, size and a 32-byte digest.
 #include <pb_decode.h>
 
 #include <cstddef>
@@ -32,7 +37,8 @@ namespace {
 
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;  // as tests/test_device.cpp: a record of ~18 KB fits
-using FuzzFlash = fh::RamFlash<2 * kSlot, kSector>;
+constexpr size_t kLogSectors = 4;      // the event log after the slots, as on the devices
+using FuzzFlash = fh::RamFlash<2 * kSlot + kLogSectors * kSector, kSector>;
 
 std::vector<uint8_t>* g_record;   // the golden record
 FuzzFlash* g_calibrated_flash;  // a store holding it
@@ -45,7 +51,8 @@ struct Shadow {
 };
 
 void check_reply(const fh::Device& device, const fh::DeviceStats& before, bool was_calibrated,
-                 const std::vector<uint8_t>& command, const uint8_t* out, size_t m, Shadow* shadow) {
+                 uint32_t events_before, const std::vector<uint8_t>& command, const uint8_t* out,
+                 size_t m, Shadow* shadow) {
   FH_FUZZ_CHECK(m > 0 && m <= fh::kLinkMaxPayload);
   static fiberhand_v1_Command c;
   c = fiberhand_v1_Command{};
@@ -70,9 +77,37 @@ void check_reply(const fh::Device& device, const fh::DeviceStats& before, bool w
   const bool write = decoded && c.which_kind == fiberhand_v1_Command_write_calibration_tag;
   const bool commit =
       write && c.kind.write_calibration.which_step == fiberhand_v1_WriteCalibration_commit_tag;
+  const uint32_t events = device.log().next_sequence() - events_before;
+  FH_FUZZ_CHECK(events <= 1);
   if (commit) {
     shadow->commit_tried = true;
-    if (r.error == fiberhand_v1_ErrorCode_ERROR_NONE) FH_FUZZ_CHECK(device.calibrated());
+    if (r.error == fiberhand_v1_ErrorCode_ERROR_NONE) {
+      FH_FUZZ_CHECK(device.calibrated());
+      FH_FUZZ_CHECK(events == 1);
+    }
+  }
+  if (r.error == fiberhand_v1_ErrorCode_ERROR_NONE && r.which_kind == fiberhand_v1_Reply_log_tag) {
+    FH_FUZZ_CHECK(decoded && c.which_kind == fiberhand_v1_Command_get_log_tag);
+    const fiberhand_v1_EventLog& log = r.kind.log;
+    FH_FUZZ_CHECK(log.events_count <= fh::kLogPage);
+    FH_FUZZ_CHECK(log.first_sequence <= log.next_sequence);
+    FH_FUZZ_CHECK(log.next_sequence == device.log().next_sequence());
+    for (pb_size_t i = 0; i < log.events_count; ++i) {
+      const fiberhand_v1_DeviceEvent& e = log.events[i];
+      FH_FUZZ_CHECK(e.sequence >= c.kind.get_log.from_sequence && e.sequence >= log.first_sequence);
+      FH_FUZZ_CHECK(e.sequence < log.next_sequence);
+      FH_FUZZ_CHECK(i == 0 || e.sequence > log.events[i - 1].sequence);
+      FH_FUZZ_CHECK(e.message[0] != '\0');
+    }
+  }
+  if (r.error == fiberhand_v1_ErrorCode_ERROR_NONE && r.which_kind == fiberhand_v1_Reply_info_tag) {
+    const fiberhand_v1_DeviceInfo& info = r.kind.info;
+    FH_FUZZ_CHECK((info.calibration_state ==
+                   fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED) == device.calibrated());
+    if (device.calibrated()) {
+      FH_FUZZ_CHECK(info.calibration_sha256.size == 32 && info.factory_sha256.size == 32);
+      FH_FUZZ_CHECK(info.calibration_sequence >= 1 && info.calibration_bytes > 0);
+    }
   }
   if (r.error == fiberhand_v1_ErrorCode_ERROR_NONE && r.which_kind == fiberhand_v1_Reply_calibration_tag) {
     FH_FUZZ_CHECK(was_calibrated);
@@ -123,8 +158,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t n) {
     at += len;
     const fh::DeviceStats before = device->stats();
     const bool was_calibrated = device->calibrated();
+    const uint32_t events_before = device->log().next_sequence();
     const size_t m = device->handle(command.data(), command.size(), out.data(), out.size());
-    check_reply(*device, before, was_calibrated, command, out.data(), m, &shadow);
+    check_reply(*device, before, was_calibrated, events_before, command, out.data(), m, &shadow);
   }
   return 0;
 }

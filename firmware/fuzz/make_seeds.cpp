@@ -140,7 +140,7 @@ void device_seeds(const std::string& golden, const Bytes& record, const std::str
   if (frame.empty()) g_ok = false;
 
   using fh::fuzz::append_command;
-  // A calibrated device: info, counters, reads, replayed frames, reset.
+  // A calibrated device: info, counters, reads, replayed frames, reset, the log.
   Bytes s{fh::fuzz::kStartCalibrated};
   append_command(&s, encode(command(1, fiberhand_v1_Command_get_info_tag)));
   fiberhand_v1_Command rc = command(2, fiberhand_v1_Command_read_calibration_tag);
@@ -153,6 +153,10 @@ void device_seeds(const std::string& golden, const Bytes& record, const std::str
   append_command(&s, inject_command(5, frame));
   append_command(&s, encode(command(6, fiberhand_v1_Command_reset_tag)));
   append_command(&s, encode(command(7, fiberhand_v1_Command_get_counters_tag)));
+  append_command(&s, encode(command(8, fiberhand_v1_Command_get_log_tag)));
+  fiberhand_v1_Command gl = command(9, fiberhand_v1_Command_get_log_tag);
+  gl.kind.get_log.from_sequence = 2;
+  append_command(&s, encode(gl));
   write_seed(dir, "calibrated-session", s);
 
   // An empty device: refusals and a write refused while locked; then one
@@ -178,6 +182,8 @@ void device_seeds(const std::string& golden, const Bytes& record, const std::str
   append_command(&unlocked, encode(u));
   append_write(&unlocked, 3, record);
   append_command(&unlocked, inject_command(30, frame));
+  append_command(&unlocked, encode(command(31, fiberhand_v1_Command_get_info_tag)));
+  append_command(&unlocked, encode(command(32, fiberhand_v1_Command_get_log_tag)));
   write_seed(dir, "unlock-write-record", unlocked);
 
   Bytes again{fh::fuzz::kStartCalibrated};
