@@ -4,6 +4,7 @@ firmware's, and a power cut in the middle of a calibration write."""
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
 from collections.abc import Iterator
@@ -92,6 +93,15 @@ def test_cli_info_calibration_across_a_restart_and_a_replay(tmp_path: Path, flas
         port = ["device", "--port", again.url, "--timeout", "20"]
         assert cli_main([*port, "read-calib", str(tmp_path / "back.pb")]) == 0
         assert (tmp_path / "back.pb").read_bytes() == record
+        assert cli_main([*port, "info"]) == 0
+        out = capsys.readouterr().out
+        assert (f"calibration: loaded, sequence 1, {len(record)} bytes, sha256 "
+                f"{hashlib.sha256(record).hexdigest()}") in out and "boot 2 " in out
+        # The board's event log survived the restart: boot, unlock, the write, this boot.
+        assert cli_main([*port, "log"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert [line.split()[0] for line in lines[:-1]] == ["1", "2", "3", "4"], lines
+        assert "calibration written" in lines[2] and "boot: calibration loaded" in lines[3]
         with DeviceClient(again.url, timeout_s=20.0) as client:
             frames = session_frames(session)
             assert len(frames) >= 600
@@ -168,9 +178,11 @@ def test_killing_qemu_in_the_middle_of_a_write_keeps_old_or_new(flash: Path) -> 
     writer = threading.Thread(target=write, daemon=True)
     writer.start()
     deadline = time.monotonic() + 60
-    while flash.read_bytes() == image and time.monotonic() < deadline:
+    # The calibration slots only: the board's boot event changes the log's sectors first.
+    slots = 2 * SLOT_BYTES
+    while flash.read_bytes()[:slots] == image[:slots] and time.monotonic() < deadline:
         time.sleep(0.001)
     cutting.kill()
     writer.join(timeout=30)
-    assert flash.read_bytes() != image, "the write never reached the flash"
+    assert flash.read_bytes()[:slots] != image[:slots], "the write never reached the flash"
     assert read_back(flash) in (old, new)

@@ -194,7 +194,7 @@ void test_store_power_cut_at_every_byte() {
 // unlock, committed, and found again by a rebooted device on the same flash.
 constexpr size_t kSector = 4096;
 constexpr size_t kSlot = 6 * kSector;
-using DeviceFlash = fh::RamFlash<2 * kSlot, kSector>;
+using DeviceFlash = fh::RamFlash<2 * kSlot + 4 * kSector, kSector>;  // slots, then the event log
 DeviceFlash g_flash;
 constexpr uint8_t kSecret[fh::kUnlockSecretBytes] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
 
@@ -286,6 +286,32 @@ void test_device_calibration_write_and_reboot() {
   CHECK(rebooted.calibrated());
   const fiberhand_v1_Reply& info = send(&rebooted, command(50, fiberhand_v1_Command_get_info_tag));
   CHECK(info.error == fiberhand_v1_ErrorCode_ERROR_NONE);
+  // The calibration's state and digest (this image's mbedtls, held to hashlib above).
+  fh::Sha256 sha;
+  sha.update(rec, n);
+  uint8_t digest[fh::kDigestBytes];
+  sha.finish(digest);
+  const fiberhand_v1_DeviceInfo& i = info.kind.info;
+  CHECK(i.calibration_state == fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED);
+  CHECK(i.calibration_sequence == 1 && i.calibration_bytes == n && i.boot == 2);
+  CHECK(i.calibration_sha256.size == fh::kDigestBytes &&
+        std::memcmp(i.calibration_sha256.bytes, digest, sizeof digest) == 0);
+  // The event log across the reboot: boot, unlock, the write, the second boot.
+  const fiberhand_v1_Reply& log = send(&rebooted, command(51, fiberhand_v1_Command_get_log_tag));
+  CHECK(log.error == fiberhand_v1_ErrorCode_ERROR_NONE && log.which_kind == fiberhand_v1_Reply_log_tag);
+  const fiberhand_v1_EventLog& l = log.kind.log;
+  CHECK(l.persistent && l.events_count == 4 && l.next_sequence == 5);
+  if (l.events_count != 4) return;
+  const fiberhand_v1_EventKind want[4] = {
+      fiberhand_v1_EventKind_EVENT_BOOT, fiberhand_v1_EventKind_EVENT_UNLOCKED,
+      fiberhand_v1_EventKind_EVENT_CALIBRATION_WRITTEN, fiberhand_v1_EventKind_EVENT_BOOT};
+  for (int k = 0; k < 4; ++k) {
+    CHECK(l.events[k].kind == want[k] && l.events[k].sequence == static_cast<uint32_t>(k + 1));
+  }
+  CHECK(l.events[2].calibration_sequence == 1 &&
+        std::memcmp(l.events[2].calibration_sha256_prefix.bytes, digest, 16) == 0);
+  CHECK(l.events[3].boot == 2 &&
+        l.events[3].calibration_state == fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED);
 }
 
 // --- fixed-point square root against exact integers (r*r <= v < (r+1)^2).
@@ -308,7 +334,7 @@ constexpr Test kTests[] = {
     {"HMAC-SHA256 RFC 4231", test_hmac_rfc4231},
     {"link.bin framing", test_link_golden},
     {"store power cut at every byte", test_store_power_cut_at_every_byte},
-    {"device calibration write and reboot", test_device_calibration_write_and_reboot},
+    {"device calibration write, reboot, info and log", test_device_calibration_write_and_reboot},
     {"isqrt64 exact", test_isqrt64_exact},
 };
 
