@@ -475,3 +475,30 @@ def test_every_firmware_program_says_its_version_and_build(tmp_path: Path,
     with DeviceClient(device.url) as client:
         info = client.info()
     assert (info.firmware_version, info.build_id) == (version, build)
+
+
+def test_a_flash_image_from_before_the_event_log_is_extended_and_keeps_its_calibration(
+        tmp_path: Path) -> None:
+    """A 48 KiB image (the two calibration slots, as firmware 0.1.0 wrote it): the device
+    extends it with erased log sectors, keeps the calibration and starts its log."""
+    flash = tmp_path / "flash.bin"
+    record = record_for_hand(185.0)
+    first = sim_device(flash)
+    try:
+        with DeviceClient(first.url) as client:
+            client.write_calibration(record, station_key=STATION_KEY)
+    finally:
+        first.stop()
+    slots = 2 * 6 * 4096
+    flash.write_bytes(flash.read_bytes()[:slots])  # the old layout: no log sectors
+    again = sim_device(flash)
+    try:
+        with DeviceClient(again.url) as client:
+            assert client.read_calibration() == record
+            events, log = client.log()
+    finally:
+        again.stop()
+    assert flash.stat().st_size == slots + 4 * 4096
+    assert [e.kind for e in events] == [pb.EVENT_BOOT] and events[0].boot == 1
+    assert events[0].calibration_state == pb.CALIBRATION_STATE_LOADED
+    assert log.first_sequence == 1 and log.next_sequence == 2 and log.persistent
