@@ -3,16 +3,19 @@
     fiberhand calibrate factory --glove SESSION.mcap --mocap CAPTURE.c3d|.csv
                                 --glove-id ID --out CALIB.pb [--marker-set FILE]
                                 [--station-id ID] [--limits NAME=VALUE ...] [--up y|z]
-                                [--sync auto|shared|xcorr] [--log LOG.jsonl]
-                                [--report REPORT.json] [--quiet]
+                                [--sync auto|shared|xcorr] [--method fiberhand|paper]
+                                [--log LOG.jsonl] [--report REPORT.json]
+                                [--rejected-out REJECTED.pb] [--quiet]
     fiberhand calibrate transfer --calibration CALIB.pb --glove OTHER.mcap
                                  --mocap OTHER.c3d|.csv [--marker-set FILE] [--up y|z]
-                                 [--sync ...] [--log LOG.jsonl] [--report REPORT.json]
+                                 [--sync ...] [--method ...] [--log LOG.jsonl]
+                                 [--report REPORT.json]
 
 Exit status: 0 a passing calibration written (factory) / the transfer
-reported; 1 the calibration failed the station's limits (nothing written
-but the log line); 2 bad input (one line ``fiberhand: error: ...``, nothing
-written).
+reported; 1 the calibration failed (``FAIL: <reason>``, one line: a limit not
+met, no tunnel correction applied, or an ill-conditioned estimate; nothing
+written but the log line, and the rejected record where ``--rejected-out``
+says); 2 bad input (one line ``fiberhand: error: ...``, nothing written).
 """
 
 from __future__ import annotations
@@ -41,6 +44,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sync", choices=("auto", "shared", "xcorr"), default="auto",
                    help="glove/mocap clock: shared timestamps, cross-correlation, or auto "
                         "(cross-correlate; within half a frame of 0 = shared)")
+    p.add_argument("--method", choices=("fiberhand", "paper"), default="fiberhand",
+                   help="stage 1's registration: ours, in the gratings' own domain (default), "
+                        "or the paper's Algorithm 1 on the reconstructed shape")
     p.add_argument("--limits", nargs="+", default=[], metavar="NAME=VALUE",
                    help="station limits (fiberhand/station/README.md), e.g. max_fmkpe_mm=20")
     p.add_argument("--log", type=output_file, default=None, metavar="LOG.jsonl",
@@ -63,6 +69,9 @@ def add_commands(sub: Any) -> None:
     f.add_argument("--out", type=output_file, required=True, metavar="CALIB.pb",
                    help="the calibration record to write (only if it passes)")
     f.add_argument("--station-id", default="", help="this station's id (logged, in the record)")
+    f.add_argument("--rejected-out", type=output_file, default=None, metavar="REJECTED.pb",
+                   help="when the calibration fails, write the record it would have written "
+                        "here (for inspection; never flash it)")
     f.set_defaults(func=cmd_factory)
     t = cs.add_parser("transfer", help="apply a calibration to another session and compare "
                                        "with that session's own alignment")
@@ -98,7 +107,8 @@ def _print_result(s: dict[str, Any], tables: str) -> None:
     ts = i["time_sync"]
     rom = i["range_of_motion"]
     print(f"inputs: {Path(i['glove']).name} + {Path(i['mocap']).name} ({i['mocap_format']}, "
-          f"{i['up_axis'].upper()} up, marker set {i['marker_set']})")
+          f"{i['up_axis'].upper()} up, marker set {i['marker_set']}); registration method "
+          f"{s['method']}")
     print(f"clock: {ts['mode']}, offset {ts['offset_ms']:+.1f} ms (cross-correlation "
           f"{ts['xcorr_offset_ms']:+.1f} ms, r = {ts['correlation']:.2f})")
     print(f"range of motion: {rom['frames']} frames ({rom['source']}); hub dorsal normal "
@@ -109,7 +119,9 @@ def _print_result(s: dict[str, Any], tables: str) -> None:
           f"({a['n_rejected']} rejected)")
     for d, v in a["per_digit"].items():
         verdict = "applied" if v["applied"] else "NOT applied (beyond the tunnel limits)"
-        print(f"  {d:<6} {v['rotation_deg']:6.2f} deg {v['displacement_mm']:6.2f} mm: {verdict}")
+        sigma = "unbounded" if v["sigma_mm"] is None else f"{v['sigma_mm']:.2f} mm"
+        print(f"  {d:<6} {v['rotation_deg']:6.2f} deg {v['displacement_mm']:6.2f} mm "
+              f"(1-sigma {sigma}): {verdict}")
     print()
     print(tables)
     print()
@@ -125,21 +137,27 @@ def cmd_factory(args: argparse.Namespace) -> int:
 
     log = args.log or args.out.parent / "station_log.jsonl"
     limits = _limits(args)  # refused now, before minutes of work
+    if args.rejected_out is not None and args.rejected_out.resolve() == args.out.resolve():
+        raise UserError("--rejected-out must not be --out: a rejected record is never the "
+                        "calibration")
     result = factory_calibration(args.glove, args.mocap, glove_id=args.glove_id,
                                  station_id=args.station_id, marker_set=args.marker_set,
                                  up=args.up, sync=args.sync, limits=limits,
-                                 progress=_progress(args))
+                                 method=args.method, progress=_progress(args))
     try:
-        write_factory_outputs(result, args.out, log)
+        write_factory_outputs(result, args.out, log, args.rejected_out)
         _write_report(args.report, result.summary)
     except OSError as exc:
         raise UserError(f"cannot write the calibration: {exc.strerror or exc}") from exc
     _print_result(result.summary, result.tables)
     if not result.passed:
-        print("FAIL: " + "; ".join(result.failures), file=sys.stderr)
-        print(f"no calibration written; logged to {log}")
+        print(f"FAIL: {result.reason}", file=sys.stderr)
+        kept = (f"; the rejected record in {args.rejected_out} (not for a device)"
+                if args.rejected_out is not None else "")
+        print(f"no calibration written{kept}; logged to {log}")
         return EXIT_FAILED_LIMITS
-    print(f"PASS: calibration {result.calibration_id[:16] if result.calibration_id else ''} "
+    print(f"PASS: {result.reason}; calibration "
+          f"{result.calibration_id[:16] if result.calibration_id else ''} "
           f"for glove {result.glove_id} written to {args.out} "
           f"({len(result.record or b'')} bytes); logged to {log}")
     print(f"next: fiberhand device --port URL write-calib {args.out} --station-key KEY")
@@ -154,7 +172,7 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     result = transfer_calibration(args.calibration.read_bytes(), args.glove, args.mocap,
                                   marker_set=args.marker_set, up=args.up, sync=args.sync,
                                   limits=limits, calibration_source=args.calibration.name,
-                                  progress=_progress(args))
+                                  method=args.method, progress=_progress(args))
     try:
         append_log(log, result.summary)
         _write_report(args.report, result.summary)

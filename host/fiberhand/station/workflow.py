@@ -7,7 +7,9 @@
    labels through the marker set (`MarkerSet.select`), the hub geometry
    (`check_hub_geometry`: units, handedness);
 2. registration of every glove frame on the glove's nominal tunnels
-   (`register_session`), for the clock and the "before" figures;
+   (`register_session` with the station's ``method``: "fiberhand", ours, by
+   default, or "paper", Algorithm 1; every later condition uses the same),
+   for the clock and the "before" figures;
 3. the clock (`estimate_offset`: fiber bend vs loop-marker angle, shared
    or cross-correlated) and the markers on the glove's timestamps;
 4. the range-of-motion frames (`select_range_of_motion`) and the up axis
@@ -19,10 +21,15 @@
 `factory_calibration`: base condition (nominal tunnels, as stored on the
 device) -> `estimate_tunnel_alignment` from every `ALIGNMENT_STRIDE`-th
 frame -> per-tunnel limits (a tunnel whose correction exceeds them keeps
-its CAD shape, as in the demo) -> aligned condition (re-registered on the
-aligned tables) -> Table I/II -> pass/fail against `StationLimits` -> the
-`CalibrationRecord` (only when it passes). `write_factory_outputs` then
-writes CALIB.pb (atomically, only on a pass) and appends the station log.
+its CAD shape, as in the demo) and each tunnel's uncertainty
+(`alignment_uncertainty_mm`) -> aligned condition (re-registered on the
+aligned tables) -> Table I/II -> pass/fail against `StationLimits` (a
+calibration that applies no correction, or whose estimate is
+ill-conditioned, fails whatever its figures: `alignment_checks`) -> the
+`CalibrationRecord` (the record only when it passes, else the rejected
+one). `write_factory_outputs` then writes CALIB.pb (atomically, only on a
+pass; a rejected record only where asked, never there) and appends the
+station log.
 
 `transfer_calibration`: the same ingest on another session; the session's
 own alignment and the calibration's tunnels, each re-registered and
@@ -67,9 +74,10 @@ from fiberhand.evaluation.session import SkeletonError, session_skeleton
 from fiberhand.evaluation.skeleton import SkeletonCalibration
 from fiberhand.glove import DIGITS, Glove, HubPlacement, load_glove
 from fiberhand.handmodel import HandShape, scale_hand
+from fiberhand.ik.residuals import nearest_on_polylines
 from fiberhand.recording import Session, read_session
 from fiberhand.reference import calibrate_placement, register_session, solve_session
-from fiberhand.reference.session import RegisteredSession
+from fiberhand.reference.session import METHODS, RegisteredSession, RegistrationMethod
 from fiberhand.registration import TunnelTable, build_tunnel_tables
 from fiberhand.station.capture import (
     AxisCheck,
@@ -119,6 +127,9 @@ class StationLimits:
     max_fiber_to_marker_mm: float = 20.0  # fiber-to-marker after alignment
     max_fmkpe_increase_mm: float = 0.5  # after minus before
     min_scored_frames: int = 30
+    #: a tunnel's estimate whose 1-sigma uncertainty at its points exceeds this is
+    #: ill-conditioned (`alignment_uncertainty_mm`), and the calibration fails
+    max_alignment_sigma_mm: float = 1.0
 
     @classmethod
     def parse(cls, items: Sequence[str]) -> StationLimits:
@@ -155,15 +166,18 @@ class StationInput:
     reference: SessionReference
     rom_mask: NDArray[np.bool_]  # (T,) on the session's time axis: RoM glove frames
     marker_set: str
+    #: how stage 1 registers every condition of this session (`register_session`)
+    method: RegistrationMethod = "fiberhand"
     #: the wearer's skeleton from the RoM markers: the reference's hand (``shape``,
     #: the scaled model, is the glove's)
     skeleton: SkeletonCalibration | None = field(repr=False, default=None)
     nominal_tables: dict[str, TunnelTable] = field(repr=False, default_factory=dict)
-    #: every glove frame registered on ``nominal_tables`` (the clock's input)
+    #: every glove frame registered on ``nominal_tables`` with ``method`` (the clock's input)
     nominal: RegisteredSession | None = field(repr=False, default=None)
 
     def describe(self) -> dict[str, Any]:
         return {"glove": str(self.glove_path), "mocap": str(self.capture.path),
+                "method": self.method,
                 "mocap_format": self.capture.format, "up_axis": self.capture.up,
                 "marker_set": self.marker_set, "time_sync": self.sync.as_dict(),
                 "range_of_motion": self.rom.as_dict(), "axes": self.axes.as_dict(),
@@ -211,9 +225,14 @@ def as_stored(tables: Mapping[str, TunnelTable]) -> dict[str, TunnelTable]:
 def prepare_session(glove_path: str | os.PathLike[str], capture_path: str | os.PathLike[str], *,
                     marker_set: str | os.PathLike[str] | None = None, up: str | None = None,
                     sync: SyncMode = "auto", multiplier: int = 3,
+                    method: RegistrationMethod = "fiberhand",
                     progress: Progress | None = None) -> StationInput:
-    """Ingest one session (module docstring, steps 1-5). Raises `StationError` and the
-    readers' format errors (all ValueError) with messages naming the file."""
+    """Ingest one session (module docstring, steps 1-5); ``method`` registers the clock's
+    frames and every later condition. Raises `StationError` and the readers' format
+    errors (all ValueError) with messages naming the file."""
+    if method not in METHODS:
+        raise StationError(f"registration method {method!r}: expected one of "
+                           f"{', '.join(METHODS)}")
     gpath = Path(glove_path)
     if not gpath.is_file():
         raise FileNotFoundError(f"{gpath}: no such glove recording")
@@ -234,9 +253,9 @@ def prepare_session(glove_path: str | os.PathLike[str], capture_path: str | os.P
     check_phase_metadata(meta.phase, gpath.name)  # before the slow part
 
     tables = as_stored(build_tunnel_tables(glove, multiplier))
-    full = register_session(session, glove.fiber, tables,
-                            progress=_ticker(progress, "register (nominal tunnels)",
-                                             g_frames.size))
+    full = register_session(session, glove.fiber, tables, method=method,
+                            progress=_ticker(progress, f"register (nominal tunnels, {method} "
+                                             "method)", g_frames.size))
     rate = meta.rate_hz
     ts = estimate_offset(glove_bend(full.t_ns, full.fibers_mm, full.ok, rate,
                                     glove.fiber.spacing_mm),
@@ -286,17 +305,19 @@ def prepare_session(glove_path: str | os.PathLike[str], capture_path: str | os.P
                             progress=_ticker(progress, "mocap reference (marker fit)",
                                              int(seen.sum())))
     return StationInput(gpath, capture, station_session, glove, shape, ts, rom, axes, ref,
-                        rom_mask, mset.path.name, skeleton, tables, full)
+                        rom_mask, mset.path.name, method, skeleton, tables, full)
 
 
 def condition_run(session: Session, glove: Glove, shape: HandShape,
                   tables: Mapping[str, TunnelTable], reference: SessionReference, *,
+                  method: RegistrationMethod = "fiberhand",
                   registered: RegisteredSession | None = None,
                   register_progress: Callable[[int], None] | None = None,
                   ik_progress: Callable[[int], None] | None = None) -> ConditionRun:
-    """Register ``session``'s glove frames on ``tables`` (unless ``registered`` already holds
-    them), self-calibrate the hub seat, solve, score against ``reference``."""
-    reg = registered or register_session(session, glove.fiber, tables,
+    """Register ``session``'s glove frames on ``tables`` with ``method`` (unless
+    ``registered`` already holds them), self-calibrate the hub seat, solve, score against
+    ``reference``."""
+    reg = registered or register_session(session, glove.fiber, tables, method=method,
                                          progress=register_progress)
     placement = calibrate_placement(reg, shape, glove.hub.placement)
     posed = solve_session(reg, shape, placement, progress=ik_progress)
@@ -312,7 +333,7 @@ def run_condition(inp: StationInput, tables: Mapping[str, TunnelTable], label: s
                                    & inp.rom_mask)
     n = int(rom_only.has_wavelengths.sum())
     return condition_run(rom_only, inp.glove, inp.shape, tables, inp.reference,
-                         registered=registered,
+                         method=inp.method, registered=registered,
                          register_progress=_ticker(progress, f"register ({label})", n),
                          ik_progress=_ticker(progress, f"IK ({label})", n))
 
@@ -374,20 +395,97 @@ def judge_alignment(glove: Glove, alignment: TunnelAlignment, limits: StationLim
     return per_digit
 
 
+#: Tukey biweight cut-off (robust standard deviations) and the robust scale's floor (mm)
+#: of `alignment_uncertainty_mm`: the values the estimator weights its residuals with
+#: (alignment/tunnel.py), kept here so this check does not lean on its internals.
+_UNCERTAINTY_TUKEY_C = 4.685
+_UNCERTAINTY_MIN_SCALE_MM = 0.5
+
+
+def _hats(v: FloatArray) -> FloatArray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices."""
+    h = np.zeros((*v.shape[:-1], 3, 3))
+    h[..., 0, 1], h[..., 0, 2], h[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    h[..., 1, 0], h[..., 2, 0], h[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return h
+
+
+def alignment_uncertainty_mm(glove: Glove, frames: Sequence[AlignmentFrame],
+                             alignment: TunnelAlignment, digits: Sequence[str] = DIGITS,
+                             scope: Literal["digit", "glove"] = "digit"
+                             ) -> dict[str, float]:
+    """Per digit: the 1-sigma uncertainty (mm) of the estimated correction at the tunnel's
+    points; ``inf`` when some rigid motion moves no marker residual (singular information).
+
+    The station's conditioning check, computed from the estimator's inputs and result
+    only: at the estimate, each visible loop marker's offset from its nearest point on the
+    corrected fiber, the component along the fiber projected out (the estimator's
+    residual), Tukey-weighted on its robust scale; the Gauss-Newton information H of the
+    six parameters (rotation about the hub origin, translation), the covariance
+    s^2 H^-1 with s^2 the weighted residual variance, carried to every tunnel point (a
+    point y moves by w x y + dt). Consecutive frames' errors are correlated, so this
+    is a floor of the real uncertainty: large means the markers do not pin the tunnel down,
+    small does not prove the correction right. Cost: one vectorised nearest-point pass over
+    the pairs (about 0.2 s for 400 frames).
+    """
+    groups = [[d] for d in digits] if scope == "digit" else [list(digits)]
+    out: dict[str, float] = {}
+    for group in groups:
+        r, t = alignment.transforms[group[0]]
+        fibers, markers = [], []
+        for fr in frames:
+            for d in group:
+                fiber, marks = fr.fibers.get(d), fr.markers.get(d)
+                if fiber is None or marks is None:
+                    continue
+                for m in marks[np.all(np.isfinite(marks), axis=1)]:
+                    fibers.append(fiber)
+                    markers.append(m)
+        for d in group:
+            out[d] = math.inf  # unless the information below bounds it
+        if len(markers) >= 6:
+            m = np.asarray(markers)
+            q, tangent, _ = nearest_on_polylines(np.asarray(fibers) @ r.T + t, m)
+            proj = np.eye(3) - np.einsum("pi,pj->pij", tangent, tangent)  # zero tangent: I
+            jac = np.einsum("pij,pjk->pik", proj, np.concatenate(
+                [-_hats(q), np.broadcast_to(np.eye(3), (len(q), 3, 3))], axis=2))
+            res = np.einsum("pij,pj->pi", proj, q - m)
+            norms = np.linalg.norm(res, axis=1)
+            scale = max(1.4826 * float(np.median(norms)), _UNCERTAINTY_MIN_SCALE_MM)
+            u = norms / (_UNCERTAINTY_TUKEY_C * scale)
+            w = np.where(u < 1.0, (1.0 - u * u) ** 2, 0.0)
+            info = np.einsum("p,pki,pkj->ij", w, jac, jac)
+            eig = np.linalg.eigvalsh(info)
+            dof = 2.0 * float(w.sum()) - 6.0  # two residual components per marker
+            if dof > 0.0 and eig[0] > 1e-12 * eig[-1]:
+                cov = float(np.sum(w * norms**2)) / dof * np.linalg.inv(info)
+                for d in group:
+                    y = glove.tunnel(d).points_mm @ r.T + t
+                    jt = np.concatenate([-_hats(y), np.broadcast_to(np.eye(3), (len(y), 3, 3))],
+                                        axis=2)
+                    var = np.einsum("nij,jk,nik->n", jt, cov, jt)
+                    out[d] = float(np.sqrt(var.max()))
+    return out
+
+
 def estimate_alignment(inp: StationInput, base: ConditionRun, limits: StationLimits,
                        scope: Literal["digit", "glove"] = "digit"
                        ) -> tuple[TunnelAlignment, dict[str, Any]]:
-    """The tunnel alignment from the base run, and per digit its size and whether it applies."""
+    """The tunnel alignment from the base run, and per digit its size, its uncertainty
+    (``sigma_mm``, None when unbounded: `alignment_uncertainty_mm`) and whether it applies."""
     frames = alignment_frames(base.registered, inp.reference)
     try:
         alignment = estimate_tunnel_alignment(frames, DIGITS, scope=scope)
     except ValueError as exc:
         raise StationError(f"{inp.glove_path.name}: {exc}") from None
-    return alignment, {"scope": scope, "frames": len(frames),
+    per_digit = judge_alignment(inp.glove, alignment, limits)
+    for d, sigma in alignment_uncertainty_mm(inp.glove, frames, alignment, DIGITS,
+                                             scope).items():
+        per_digit[d]["sigma_mm"] = _finite(sigma)
+    return alignment, {"scope": scope, "method": inp.method, "frames": len(frames),
                        "rms_before_mm": alignment.rms_before_mm,
                        "rms_after_mm": alignment.rms_after_mm, "n_pairs": alignment.n_pairs,
-                       "n_rejected": alignment.n_rejected,
-                       "per_digit": judge_alignment(inp.glove, alignment, limits)}
+                       "n_rejected": alignment.n_rejected, "per_digit": per_digit}
 
 
 def aligned_tables(glove: Glove, alignment: TunnelAlignment,
@@ -435,6 +533,52 @@ class FactoryResult:
     summary: dict[str, Any]  # JSON-ready: inputs, sync, alignment, before/after, limits
     tables: str  # Table I and II text
     runs: Mapping[str, ConditionRun] = field(repr=False, default_factory=dict)
+    #: the record a failing calibration would have written (its tables: the corrections
+    #: within the tunnel limits), for inspection and the demo; never a factory's output
+    rejected_record: bytes | None = field(repr=False, default=None)
+
+    @property
+    def verdict(self) -> Literal["PASS", "FAIL"]:
+        return "PASS" if self.passed else "FAIL"
+
+    @property
+    def reason(self) -> str:
+        """The verdict's one line (`verdict_reason`)."""
+        return str(self.summary["reason"])
+
+
+def verdict_reason(failures: Sequence[str], per_digit: Mapping[str, Mapping[str, Any]]) -> str:
+    """One line: the limits not met, or what was applied when every limit is met."""
+    if failures:
+        return "; ".join(failures)
+    applied = [d for d, v in per_digit.items() if v["applied"]]
+    return (f"{len(applied)} of {len(per_digit)} tunnel corrections applied "
+            f"({', '.join(applied)}), every limit met")
+
+
+def alignment_checks(per_digit: Mapping[str, Mapping[str, Any]], lim: StationLimits
+                     ) -> list[tuple[bool, str]]:
+    """The alignment's own checks: (ok, the failure in words). A calibration applying no
+    correction changes nothing, and an ill-conditioned estimate is not one to trust, so
+    neither passes, whatever its figures."""
+    rejected = [d for d, v in per_digit.items() if not v["applied"]]
+    checks = [
+        (len(rejected) < len(per_digit),
+         f"no tunnel correction applied: all {len(per_digit)} beyond the tunnel limits "
+         f"({lim.tunnel_rotation_deg:g} deg, {lim.tunnel_displacement_mm:g} mm)"),
+        (len(rejected) <= lim.max_rejected_tunnels,
+         f"{len(rejected)} tunnels beyond the tunnel limits ({', '.join(rejected)}) > "
+         f"max_rejected_tunnels {lim.max_rejected_tunnels}"),
+    ]
+    loose = {d: v.get("sigma_mm") for d, v in per_digit.items()
+             if v.get("sigma_mm") is None or v["sigma_mm"] > lim.max_alignment_sigma_mm}
+    if loose:
+        said = ", ".join(f"{d} {'unbounded' if v is None else f'{v:.2f} mm'}"
+                         for d, v in loose.items())
+        checks.append((False, f"ill-conditioned tunnel alignment ({said} 1-sigma at the "
+                              f"tunnel) > max_alignment_sigma_mm "
+                              f"{lim.max_alignment_sigma_mm:g} mm"))
+    return checks
 
 
 def factory_calibration(glove_path: str | os.PathLike[str],
@@ -443,17 +587,19 @@ def factory_calibration(glove_path: str | os.PathLike[str],
                         up: str | None = None, sync: SyncMode = "auto",
                         limits: StationLimits | None = None, multiplier: int = 3,
                         scope: Literal["digit", "glove"] = "digit",
+                        method: RegistrationMethod = "fiberhand",
                         progress: Progress | None = None) -> FactoryResult:
-    """The factory calibration of one glove from one session (module docstring). No I/O
-    beyond reading the inputs; `write_factory_outputs` writes. Raises `StationError` (and
-    the readers' errors) on bad input; a calibration that fails its limits is a result."""
+    """The factory calibration of one glove from one session (module docstring), every
+    condition registered with ``method``. No I/O beyond reading the inputs;
+    `write_factory_outputs` writes. Raises `StationError` (and the readers' errors) on bad
+    input; a calibration that fails its limits is a result."""
     lim = limits or StationLimits()
     from fiberhand.device.calibration import glove_id_bytes
 
     glove_id_bytes(glove_id)  # a bad id fails before the work
     started = time.perf_counter()
     inp = prepare_session(glove_path, capture_path, marker_set=marker_set, up=up, sync=sync,
-                          multiplier=multiplier, progress=progress)
+                          multiplier=multiplier, method=method, progress=progress)
     base = base_condition(inp, progress)
     alignment, align_summary = estimate_alignment(inp, base, lim, scope)
     tables = aligned_tables(inp.glove, alignment, align_summary["per_digit"], multiplier)
@@ -461,13 +607,10 @@ def factory_calibration(glove_path: str | os.PathLike[str],
     runs = {"base": base, "aligned": aligned}
     before, after = _figures(base), _figures(aligned)
 
-    rejected = [d for d, v in align_summary["per_digit"].items() if not v["applied"]]
     checks = [
+        *alignment_checks(align_summary["per_digit"], lim),
         (after["scored_frames"] >= lim.min_scored_frames,
          f"{after['scored_frames']} scored frames < min_scored_frames {lim.min_scored_frames}"),
-        (len(rejected) <= lim.max_rejected_tunnels,
-         f"{len(rejected)} tunnels beyond the tunnel limits ({', '.join(rejected)}) > "
-         f"max_rejected_tunnels {lim.max_rejected_tunnels}"),
     ]
     for key, name in (("fmkpe_mm", "max_fmkpe_mm"),
                       ("fiber_to_marker_mm", "max_fiber_to_marker_mm")):
@@ -489,25 +632,27 @@ def factory_calibration(glove_path: str | os.PathLike[str],
         rotation_deg=max((v["rotation_deg"] for v in applied), default=0.0),
         translation_mm=max((v["displacement_mm"] for v in applied), default=0.0),
         unix_time_s=int(time.time()), station_id=station_id)
-    record = None
-    if passed:
-        meta = inp.session.metadata
-        record = calibration_record(glove_id, tables, inp.shape, aligned.placement,
-                                    meta.hand_length_mm, meta.hand_breadth_mm,
-                                    handedness=meta.handedness, provenance=provenance)
+    meta = inp.session.metadata
+    made = calibration_record(glove_id, tables, inp.shape, aligned.placement,
+                              meta.hand_length_mm, meta.hand_breadth_mm,
+                              handedness=meta.handedness, provenance=provenance)
+    record, rejected_record = (made, None) if passed else (None, made)
     table = _table(runs)
     calibration_id = None if record is None else hashlib.sha256(record).hexdigest()
     summary: dict[str, Any] = {
-        "kind": "factory", "glove_id": glove_id, "station_id": station_id,
+        "kind": "factory", "glove_id": glove_id, "station_id": station_id, "method": method,
         "inputs": inp.describe(), "alignment": align_summary,
         "provenance": dataclasses.asdict(provenance),
         "before": before, "after": after, "limits": dataclasses.asdict(lim),
-        "passed": passed, "failures": failures,
+        "passed": passed, "verdict": "PASS" if passed else "FAIL",
+        "reason": verdict_reason(failures, align_summary["per_digit"]), "failures": failures,
         "calibration_id": calibration_id,
+        "rejected_calibration_id": (None if rejected_record is None
+                                    else hashlib.sha256(rejected_record).hexdigest()),
         "table": table.to_dict(), "seconds": time.perf_counter() - started,
     }
     return FactoryResult(passed, tuple(failures), record, calibration_id, glove_id,
-                         station_id, summary, table.render(), runs)
+                         station_id, summary, table.render(), runs, rejected_record)
 
 
 def _fmt(v: float | None) -> str:
@@ -531,8 +676,9 @@ def write_atomic(path: Path, data: bytes) -> None:
 
 def log_entry(summary: Mapping[str, Any]) -> dict[str, Any]:
     """One station-log line: who, what, the verdict and the figures."""
-    keep = ("kind", "glove_id", "station_id", "calibration_id", "passed", "failures",
-            "before", "after", "transferred", "difference_fmkpe_mm", "calibration_source")
+    keep = ("kind", "glove_id", "station_id", "method", "calibration_id", "passed", "verdict",
+            "reason", "failures", "before", "after", "transferred", "difference_fmkpe_mm",
+            "calibration_source")
     entry: dict[str, Any] = {"time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     entry.update({k: summary[k] for k in keep if k in summary})
     inputs = summary.get("inputs", {})
@@ -540,7 +686,7 @@ def log_entry(summary: Mapping[str, Any]) -> dict[str, Any]:
     entry["mocap_file"] = inputs.get("mocap")
     entry["time_offset_ms"] = inputs.get("time_sync", {}).get("offset_ms")
     if "alignment" in summary:
-        keys = ("rotation_deg", "translation_mm", "displacement_mm", "applied")
+        keys = ("rotation_deg", "translation_mm", "displacement_mm", "sigma_mm", "applied")
         entry["alignment"] = {d: {k: v[k] for k in keys}
                               for d, v in summary["alignment"]["per_digit"].items()}
     return entry
@@ -556,12 +702,16 @@ def append_log(log: Path, summary: Mapping[str, Any]) -> None:
 
 
 def write_factory_outputs(result: FactoryResult, out: str | os.PathLike[str],
-                          log: str | os.PathLike[str]) -> None:
-    """CALIB.pb (only if the calibration passed) and the station-log line (always)."""
+                          log: str | os.PathLike[str],
+                          rejected_out: str | os.PathLike[str] | None = None) -> None:
+    """CALIB.pb (only if the calibration passed), the station-log line (always) and, when
+    it failed and ``rejected_out`` is given, the rejected record there (never at ``out``)."""
     out_p = Path(out)
     if result.passed:
         assert result.record is not None
         write_atomic(out_p, result.record)
+    elif rejected_out is not None and result.rejected_record is not None:
+        write_atomic(Path(rejected_out), result.rejected_record)
     append_log(Path(log), result.summary)
 
 
@@ -632,14 +782,16 @@ def transfer_calibration(calibration: bytes, glove_path: str | os.PathLike[str],
                          limits: StationLimits | None = None, multiplier: int = 3,
                          scope: Literal["digit", "glove"] = "digit",
                          calibration_source: str = "the calibration",
+                         method: RegistrationMethod = "fiberhand",
                          progress: Progress | None = None) -> TransferResult:
     """Score ``calibration``'s tunnels on another session against that session's own
-    alignment (module docstring). Raises `StationError` on bad input."""
+    alignment (module docstring), registered with ``method``. Raises `StationError` on bad
+    input."""
     lim = limits or StationLimits()
     started = time.perf_counter()
     transferred_tables, info = read_calibration_tables(calibration, calibration_source)
     inp = prepare_session(glove_path, capture_path, marker_set=marker_set, up=up, sync=sync,
-                          multiplier=multiplier, progress=progress)
+                          multiplier=multiplier, method=method, progress=progress)
     if info["handedness"] != inp.glove.handedness:
         raise StationError(f"{calibration_source} is for a {info['handedness']} glove; "
                            f"{inp.glove_path.name} is a {inp.glove.handedness} glove")
@@ -654,7 +806,8 @@ def transfer_calibration(calibration: bytes, glove_path: str | os.PathLike[str],
         raise StationError(f"{inp.glove_path.name}: no frame scored under both alignments")
     table = _table(runs)
     summary = {
-        "kind": "transfer", "calibration_source": calibration_source, "calibration": info,
+        "kind": "transfer", "method": method, "calibration_source": calibration_source,
+        "calibration": info,
         "glove_id": info["glove_id"], "calibration_id": info["calibration_id"],
         "inputs": inp.describe(), "alignment": align_summary,
         "before": _figures(base), "after": _figures(own), "transferred": _figures(moved),
