@@ -19,6 +19,7 @@
                      (fiberhand/canbridge/commands.py)
     fiberhand calibrate factory --glove SESSION.mcap --mocap CAPTURE.c3d|.csv --glove-id ID
                      --out CALIB.pb [--marker-set FILE] [--station-id ID] [--limits ...]
+                     [--method fiberhand|paper] [--rejected-out REJECTED.pb]
     fiberhand calibrate transfer --calibration CALIB.pb --glove OTHER.mcap --mocap OTHER.c3d
                      (fiberhand/station/commands.py)
 
@@ -298,16 +299,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"phases, {ds['duration_s']:.0f} s of motion ({ds['frames']} frames at 60 Hz, "
           f"{ds['glove_frames']} glove frames), seed {ds['seed']}")
     c = s["calibration"]
-    print(f"factory station: {Path(c['c3d']).name} -> {Path(c['files']['calibration']).name} "
-          f"(calibration {c['calibration_id'][:16]}, {c['seconds']:.0f} s); marker RMS "
+    print(f"factory station ({c['method']} method): {Path(c['c3d']).name} -> "
+          f"{Path(c['record_file']).name} (calibration {c['calibration_id'][:16]}, "
+          f"{c['seconds']:.0f} s); marker RMS "
           f"{c['marker_rms_mm']['before']:.2f} -> {c['marker_rms_mm']['after']:.2f} mm over "
           f"{c['markers_used']} markers ({c['markers_rejected']} rejected as outliers)")
     for d in c["rotation_deg"]:
         truth = c["tunnel_vs_truth_mm"][d]
         verdict = "applied" if c["applied"][d] else "NOT applied (beyond the station's limits)"
-        print(f"  {d:<6} {c['rotation_deg'][d]:5.2f} deg {c['translation_mm'][d]:5.2f} mm: "
-              f"{verdict}; stored tunnel {truth['stored_mm']:.2f} mm from the true one "
-              f"(CAD {truth['cad_mm']:.2f} mm)")
+        sigma = "unbounded" if c["sigma_mm"][d] is None else f"{c['sigma_mm'][d]:.2f} mm"
+        print(f"  {d:<6} {c['rotation_deg'][d]:5.2f} deg {c['translation_mm'][d]:5.2f} mm "
+              f"(1-sigma {sigma}): {verdict}; stored tunnel {truth['stored_mm']:.2f} mm from "
+              f"the true one (CAD {truth['cad_mm']:.2f} mm)")
+    went_on = "" if c["passed"] else " (not a factory line: the demo goes on with the " \
+        "rejected record)"
+    print(f"station verdict: {c['verdict']}: {c['reason']}{went_on}")
     if c["transfer_difference_mm"] is not None:
         print(f"transfer: F.MKPE with {Path(c['glove_recording']).stem}'s alignment minus with "
               f"each session's own: {c['transfer_difference_mm']:+.2f} mm on average over "
@@ -321,10 +327,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print()
     print(result.tables)
     print()
-    print("Against the simulator's true pose (MKPE / F.MKPE, mm; the mocap reference row is "
-          "the evaluation's own error, on the digits whose markers were all seen)")
+    print("Against the simulator's true pose (MKPE / F.MKPE, mm; base / aligned: our method; "
+          "the mocap reference row is the evaluation's own error, on the digits whose markers "
+          "were all seen)")
     print(f"{'':<28}{'RoM':>14}{'Manip.':>14}")
-    for source, cells in s["truth"].items():
+    truth = dict(s["truth"])
+    paper = truth.pop("paper_method", {})
+    rows = [*truth.items(), *((f"paper method {k}", v) for k, v in paper.items())]
+    for source, cells in rows:
         row = "".join(f"{cells[p]['mkpe_mm']:>7.1f} /{cells[p]['fmkpe_mm']:>5.1f}"
                       if p in cells and cells[p]["fmkpe_mm"] is not None else f"{'-':>14}"
                       for p in ("range_of_motion", "manipulation"))

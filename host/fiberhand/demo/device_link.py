@@ -87,7 +87,7 @@ def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequenc
     frames = identical = 0
     seconds = 0.0
     total = sum(t.shape[0] for d in dons for t in d.fh_replay_theta)
-    factory_file = str(factory.files["calibration"])
+    factory_file = str(factory.record_file)  # the station's record (or, on FAIL, the rejected one)
     _fiberhand([*port, "write-calib", factory_file, "--station-key", str(key_file)], log)
     _fiberhand([*port, "verify", factory_file], log)
     writes = 1
@@ -120,6 +120,7 @@ def _run(folder: Path, log: Path, port: list[str], key_file: Path, dons: Sequenc
         "calibration_writes": writes,
         "factory_writes": 1,
         "factory_calibration": factory_file,
+        "factory_calibration_passed": factory.passed,
         "frames_replayed": frames,
         "frames_identical_to_fh_replay": identical,
         "replay_s_per_frame_over_link": seconds / max(frames, 1),

@@ -1,34 +1,46 @@
 """`fiberhand demo`: the whole story on a simulated dataset, from factory to device.
 
+Both registration methods run side by side (`reference.METHODS`): ours
+("fiberhand", registration in the gratings' own domain: the ``reference``
+rows and keys) and the paper's Algorithm 1 ("paper": ``paper_method``),
+on the same recordings, tables and mocap references. The factory station
+and the transfer use ours; the firmware implements the paper's, so its
+rows and its fidelity are held against the paper method's reference.
+
 1. Simulate (`simulate_dataset`): subjects x sessions x both phases, MCAP +
    C3D + manifest in ``<out>/sessions``.
 2. The factory station (`fiberhand.demo.factory`): ``fiberhand calibrate
-   factory`` on the factory session's range-of-motion MCAP and its C3D
-   export, in a subprocess beside step 3; its calibration record holds the
-   aligned tunnel tables every later stage uses.
+   factory --method fiberhand`` on the factory session's range-of-motion
+   MCAP and its C3D export, in a subprocess beside step 3; its calibration
+   record holds the aligned tunnel tables every later stage uses. When it
+   says FAIL the demo goes on with the record it rejected (its tables: the
+   corrections within the tunnel limits, CAD for the others) and reports
+   the verdict.
 3. Base pass, one task per session (a don): for its range-of-motion and
-   manipulation recordings, `register_session` on the glove's nominal
-   tunnel tables (as stored), `calibrate_placement` on the range-of-motion
-   recording (applied to both), `solve_session`, and the mocap reference
-   (`session_reference`) of both, fitted with the wearer's skeleton
-   calibrated from the range-of-motion markers (`session_skeleton`);
-   scored with `score_session`. Every other
+   manipulation recordings and each method, `register_session` on the
+   glove's nominal tunnel tables (as stored), `calibrate_placement` on the
+   range-of-motion recording (applied to both), `solve_session`; the mocap
+   reference (`session_reference`) of both recordings once, fitted with the
+   wearer's skeleton calibrated from the range-of-motion markers
+   (`session_skeleton`), scores both methods (`score_session`). Every other
    session also estimates its own tunnel alignment from its range of motion
-   (as the station does), for the transfer figure.
-4. Aligned pass on the record's tables: the same as 3, against the same
-   mocap references; every recording replayed through the x86 firmware
-   (`replay_session`, ``fh_replay``) with the same tables, hand and
-   placement, scored the same way and compared with the reference frame by
-   frame (`fiberhand.firmware.fidelity`); and each other session's range of
-   motion once more on its own alignment (the transfer: F.MKPE with the
-   factory session's alignment minus with its own).
+   registered with our method (as the station does), for the transfer figure.
+4. Aligned pass on the record's tables: the same as 3 for both methods,
+   against the same mocap references; every recording replayed through the
+   x86 firmware (`replay_session`, ``fh_replay``) with the same tables, hand
+   and the paper method's placement, scored the same way and compared frame
+   by frame with the paper method's reference of this pass, whose arrays it
+   shares (`fiberhand.firmware.fidelity`); and each other session's range of
+   motion once more on its own alignment with our method (the transfer:
+   F.MKPE with the factory session's alignment minus with its own).
 5. The device (`fiberhand.demo.device_link`): the station's record written
    to the x86 device process with ``fiberhand device write-calib`` (a
    factory write) and verified, then per don its wearer (a user-level
    write) and every recording replayed through the device over the link,
    held bit for bit against ``fh_replay``.
-6. Tables I and II (base, aligned, firmware), the errors against the
-   simulator's true pose, ``summary.json`` and the plots.
+6. Tables I and II (both methods' base and aligned rows, the firmware's),
+   the errors against the simulator's true pose, ``summary.json`` and the
+   plots (our method's rows and the firmware's pose).
 
 Only the recordings cross between stages: the glove side reads wavelength
 frames, the evaluation reads mocap frames (the station reads the C3D); the
@@ -41,6 +53,7 @@ from __future__ import annotations
 
 import json
 import os
+import textwrap
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -73,6 +86,7 @@ from fiberhand.handmodel import N_LANDMARKS, scale_hand
 from fiberhand.parallel import ProgressFn, advancer, run_tasks
 from fiberhand.recording import read_session
 from fiberhand.reference import calibrate_placement, register_session, solve_session
+from fiberhand.reference.session import METHODS, RegistrationMethod
 from fiberhand.registration import TunnelTable, build_tunnel_tables
 from fiberhand.simulator.dataset import DatasetConfig, simulate_dataset, subjects
 from fiberhand.simulator.motion import PHASES
@@ -92,6 +106,9 @@ StageProgress = Callable[[str], ProgressFn | None]
 #: Progress units per mocap frame of the marker fit, which costs about three
 #: times a frame's registration or IK.
 REFERENCE_WEIGHT = 3
+#: Ours: the ``reference`` rows, the station, the transfer. The firmware's: the paper's.
+OURS: RegistrationMethod = "fiberhand"
+FIRMWARE_METHOD: RegistrationMethod = "paper"
 
 
 @dataclass(frozen=True)
@@ -126,6 +143,7 @@ class _Recorded:
     subject: int
     session: int
     phase: str
+    method: RegistrationMethod
     scores: SessionScores
     registered_fraction: list[float]  # per digit, of glove frames
     shape_failed_fraction: list[float]
@@ -134,15 +152,18 @@ class _Recorded:
     register_ms_per_frame: float
     ik_ms_per_frame: float
     glove_frames: int
-    firmware: _FirmwareRun | None
-    truth: dict[str, TruthScores]  # source (condition, "firmware", "mocap_reference") -> scores
+    firmware: _FirmwareRun | None  # on the paper method's recording (what it implements)
+    #: source -> scores: the condition (prefixed "paper_" for the paper method), and on
+    #: the paper method's recording "firmware", on ours "mocap_reference" (base pass)
+    truth: dict[str, TruthScores]
 
 
 @dataclass(frozen=True)
 class _SessionPass:
-    recordings: list[_Recorded]
+    recordings: list[_Recorded]  # per phase and method
     references: dict[str, SessionReference]
-    placement: HubPlacement  # self-calibrated on the range-of-motion recording
+    #: per method, self-calibrated on the range-of-motion recording
+    placements: dict[RegistrationMethod, HubPlacement]
     hand_mm: tuple[float, float]  # the wearer's measured hand length and breadth
     own_alignment: TunnelAlignment | None = None  # base pass, sessions other than the factory's
     own_scores: SessionScores | None = None  # aligned pass: RoM on the session's own alignment
@@ -174,14 +195,16 @@ class _Task:
 
 def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, TunnelTable],
                   references: Mapping[str, SessionReference] | None) -> _SessionPass:
-    """Task: both recordings of one don in one condition."""
+    """Task: both recordings of one don in one condition, with each method."""
     recs = {p: read_session(path) for p, path in _paths(folder, task.subject,
                                                          task.session).items()}
     meta = recs["range_of_motion"].metadata
     shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
-    registered = {p: register_session(data, glove.fiber, tables, progress=advancer())
-                  for p, data in recs.items()}
-    placement = calibrate_placement(registered["range_of_motion"], shape, glove.hub.placement)
+    registered = {(m, p): register_session(data, glove.fiber, tables, method=m,
+                                           progress=advancer())
+                  for m in METHODS for p, data in recs.items()}
+    placements = {m: calibrate_placement(registered[(m, "range_of_motion")], shape,
+                                         glove.hub.placement) for m in METHODS}
     out: list[_Recorded] = []
     refs: dict[str, SessionReference] = {}
     own_alignment = own_scores = snapshot = None
@@ -191,57 +214,69 @@ def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, 
         skeleton = session_skeleton(recs["range_of_motion"], glove, shape)
         skeleton_s = time.perf_counter() - t0
     for phase, session_data in recs.items():
-        reg = registered[phase]
-        posed = solve_session(reg, shape, placement, progress=advancer())
         stem = f"{_name(task.subject, task.session)}_{phase}"
         if references is not None:
             ref = references[stem]
-        else:
+        else:  # once per recording, for both methods
             assert skeleton is not None
             ref = session_reference(session_data, glove, skeleton.shape,
                                     progress=advancer(REFERENCE_WEIGHT))
         refs[stem] = ref
-        scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
-        fw = None
-        truth = {task.condition: score_against_truth(session_data, reg.t_ns, posed.landmarks_mm)}
-        if references is None:  # the mocap's own distance from the hand, once
-            ref_landmarks = np.array(
-                [r.fit.landmarks if r.status == "ok" and r.fit is not None
-                 else np.full((N_LANDMARKS, 3), np.nan) for r in ref.references]
-            ).reshape(-1, N_LANDMARKS, 3)
-            valid = np.array([r.digit_valid if r.digit_valid.size else np.zeros(5, bool)
-                              for r in ref.references], dtype=bool).reshape(-1, len(DIGITS))
-            # On the digits it scores (all markers seen), and on every digit.
-            truth["mocap_reference"] = score_against_truth(session_data, ref.t_ns,
-                                                           ref_landmarks, valid)
-            truth["mocap_reference_all_digits"] = score_against_truth(session_data, ref.t_ns,
-                                                                      ref_landmarks)
-        if task.firmware:
-            poses = replay_session(session_data, tables, shape, placement, fibers=True)
-            fw = _firmware_run(poses, reg, posed, ref, next(iter(tables.values())).multiplier)
-            truth["firmware"] = score_against_truth(session_data, poses.t_ns,
-                                                    poses.solved_landmarks_mm)
-            if task.snapshot and phase == "manipulation":
-                snapshot = _snapshot(stem, poses, fw.scores, ref)
-        n_g = max(reg.t_ns.size, 1)
-        out.append(_Recorded(
-            stem, task.subject, task.session, phase, scores,
-            [float(x) for x in reg.ok.mean(axis=0)],
-            [float(x) for x in reg.shape_failed.mean(axis=0)],
-            float(posed.iterations[np.isfinite(posed.theta[:, 0])].mean()),
-            float(posed.converged.mean()), 1e3 * reg.seconds / n_g, 1e3 * posed.seconds / n_g,
-            int(reg.t_ns.size), fw, truth))
-        if phase == "range_of_motion" and task.own_alignment:
-            try:
-                own_alignment = estimate_tunnel_alignment(alignment_frames(reg, ref), DIGITS)
-            except ValueError:  # too few markers: no transfer figure from this session
-                own_alignment = None
-        if phase == "range_of_motion" and task.own_tables is not None:
-            own_scores = condition_run(session_data, glove, shape, task.own_tables, ref,
-                                       register_progress=advancer(),
-                                       ik_progress=advancer()).scores
-    return _SessionPass(out, refs, placement, (meta.hand_length_mm, meta.hand_breadth_mm),
+        for method in METHODS:
+            reg = registered[(method, phase)]
+            posed = solve_session(reg, shape, placements[method], progress=advancer())
+            scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
+            fw = None
+            source = task.condition if method == OURS else f"paper_{task.condition}"
+            truth = {source: score_against_truth(session_data, reg.t_ns, posed.landmarks_mm)}
+            if references is None and method == OURS:  # the mocap's distance from the hand
+                truth.update(_mocap_truth(session_data, ref))
+            if task.firmware and method == FIRMWARE_METHOD:
+                poses = replay_session(session_data, tables, shape, placements[method],
+                                       fibers=True)
+                fw = _firmware_run(poses, reg, posed, ref,
+                                   next(iter(tables.values())).multiplier)
+                truth["firmware"] = score_against_truth(session_data, poses.t_ns,
+                                                        poses.solved_landmarks_mm)
+                if task.snapshot and phase == "manipulation":
+                    snapshot = _snapshot(stem, poses, fw.scores, ref)
+            n_g = max(reg.t_ns.size, 1)
+            out.append(_Recorded(
+                stem, task.subject, task.session, phase, method, scores,
+                [float(x) for x in reg.ok.mean(axis=0)],
+                [float(x) for x in reg.shape_failed.mean(axis=0)],
+                float(posed.iterations[np.isfinite(posed.theta[:, 0])].mean()),
+                float(posed.converged.mean()), 1e3 * reg.seconds / n_g,
+                1e3 * posed.seconds / n_g, int(reg.t_ns.size), fw, truth))
+            if phase != "range_of_motion" or method != OURS:
+                continue
+            if task.own_alignment:  # as the station does: our method's registration
+                try:
+                    own_alignment = estimate_tunnel_alignment(alignment_frames(reg, ref),
+                                                              DIGITS)
+                except ValueError:  # too few markers: no transfer figure from this session
+                    own_alignment = None
+            if task.own_tables is not None:
+                own_scores = condition_run(session_data, glove, shape, task.own_tables, ref,
+                                           method=OURS, register_progress=advancer(),
+                                           ik_progress=advancer()).scores
+    return _SessionPass(out, refs, placements, (meta.hand_length_mm, meta.hand_breadth_mm),
                         own_alignment, own_scores, snapshot, skeleton, skeleton_s)
+
+
+def _mocap_truth(session_data: Any, ref: SessionReference) -> dict[str, TruthScores]:
+    """The mocap reference against the simulator's true pose: on the digits it scores (all
+    markers seen), and on every digit."""
+    ref_landmarks = np.array(
+        [r.fit.landmarks if r.status == "ok" and r.fit is not None
+         else np.full((N_LANDMARKS, 3), np.nan) for r in ref.references]
+    ).reshape(-1, N_LANDMARKS, 3)
+    valid = np.array([r.digit_valid if r.digit_valid.size else np.zeros(5, bool)
+                      for r in ref.references], dtype=bool).reshape(-1, len(DIGITS))
+    return {"mocap_reference": score_against_truth(session_data, ref.t_ns, ref_landmarks,
+                                                   valid),
+            "mocap_reference_all_digits": score_against_truth(session_data, ref.t_ns,
+                                                              ref_landmarks)}
 
 
 def _firmware_run(fw: FirmwarePoses, reg: Any, posed: Any, ref: SessionReference,
@@ -278,7 +313,12 @@ def _snapshot(stem: str, fw: FirmwarePoses, scores: SessionScores,
 
 
 def _rom(sp: _SessionPass) -> _Recorded:
-    return next(r for r in sp.recordings if r.phase == "range_of_motion")
+    """Our method's range-of-motion recording."""
+    return next(r for r in sp.recordings if r.phase == "range_of_motion" and r.method == OURS)
+
+
+def _ours(sp: _SessionPass) -> list[_Recorded]:
+    return [r for r in sp.recordings if r.method == OURS]
 
 
 def _device_dons(sessions: Path, passes: Sequence[_SessionPass]) -> list[DeviceDon]:
@@ -288,16 +328,18 @@ def _device_dons(sessions: Path, passes: Sequence[_SessionPass]) -> list[DeviceD
         if runs:
             first = runs[0][0]
             dons.append(DeviceDon(_name(first.subject, first.session),
-                                  [sessions / f"{r.stem}.mcap" for r, _ in runs], sp.placement,
-                                  *sp.hand_mm, [fw.theta for _, fw in runs]))
+                                  [sessions / f"{r.stem}.mcap" for r, _ in runs],
+                                  sp.placements[FIRMWARE_METHOD], *sp.hand_mm,
+                                  [fw.theta for _, fw in runs]))
     return dons
 
 
 def _fidelity_summary(passes: Sequence[_SessionPass]) -> dict[str, Any]:
     runs = [r.firmware for sp in passes for r in sp.recordings if r.firmware is not None]
     fid = summarize([r.comparison for r in runs], sum(r.solved_disagreements for r in runs))
-    return {"against": "the float reference on the aligned tables, the same hand and placement",
-            **fid.as_dict()}
+    return {"against": "the float reference with the paper method (what the firmware "
+                       "implements) on the aligned tables, the same hand and placement",
+            "method": FIRMWARE_METHOD, **fid.as_dict()}
 
 
 def _firmware_timing(passes: Sequence[_SessionPass]) -> dict[str, Any]:
@@ -317,7 +359,8 @@ def _pass(folder: Path, config: DemoConfig, glove: Glove, tables: Mapping[str, T
 
 def _truth_summary(passes: Mapping[str, Sequence[_SessionPass]]) -> dict[str, Any]:
     """Per source and phase: MKPE and F.MKPE against the simulator's true pose, pooled over
-    frames (the mocap reference's own row says how far the evaluation's "truth" is)."""
+    frames (the mocap reference's own row says how far the evaluation's "truth" is); the
+    paper method's conditions under ``paper_method``."""
     pooled: dict[str, dict[str, list[TruthScores]]] = {}
     for results in passes.values():
         for sp in results:
@@ -334,7 +377,8 @@ def _truth_summary(passes: Mapping[str, Sequence[_SessionPass]]) -> dict[str, An
             out[source][phase] = {"mkpe_mm": float(mkpe[ok].mean()) if ok.any() else None,
                                   "fmkpe_mm": float(fmkpe[ok].mean()) if ok.any() else None,
                                   "n_frames": int(ok.sum())}
-    return out
+    paper = {k.removeprefix("paper_"): out.pop(k) for k in list(out) if k.startswith("paper_")}
+    return {**out, "paper_method": paper}
 
 
 def _skeleton_summary(config: DatasetConfig, base: Sequence[_SessionPass]) -> dict[str, Any]:
@@ -346,7 +390,7 @@ def _skeleton_summary(config: DatasetConfig, base: Sequence[_SessionPass]) -> di
         cal = sp.skeleton
         if cal is None:
             continue
-        first = sp.recordings[0]
+        first = _rom(sp)
         truth = skeleton_lengths(true[first.subject])
         err = skeleton_lengths(cal.shape) - truth
         err_model = skeleton_lengths(cal.model) - truth
@@ -374,24 +418,28 @@ def _self_calibration_summary(glove: Glove, model: ErrorModel, manifest: Mapping
     seeds = {(r["subject"], r["session"]): r["session_seed"] for r in manifest["recordings"]}
     out = {}
     for sp in base:
-        first = sp.recordings[0]
+        first = _rom(sp)
         key = f"S{first.subject:02d}"
         truth = session_state(glove, int(seeds[(key, first.session)]), model).placement
+        ours, paper = sp.placements[OURS], sp.placements["paper"]
         out[f"{key}_session{first.session}"] = {
-            "vs_nominal": _placement_difference(sp.placement, glove.hub.placement),
-            "vs_truth": _placement_difference(sp.placement, truth),
+            "vs_nominal": _placement_difference(ours, glove.hub.placement),
+            "vs_truth": _placement_difference(ours, truth),
             "truth_vs_nominal": _placement_difference(truth, glove.hub.placement),
+            "paper_method": {"vs_nominal": _placement_difference(paper, glove.hub.placement),
+                             "vs_truth": _placement_difference(paper, truth)},
         }
     return out
 
 
 def _table(passes: Mapping[str, list[_SessionPass]]) -> EvaluationTable:
+    """Ours as ``base`` / ``aligned``, the paper method's as ``paper_*``, the firmware's."""
     table = EvaluationTable()
     for condition, results in passes.items():
         for sp in results:
             for rec in sp.recordings:
                 s = rec.scores
-                scored = [(condition, s)]
+                scored = [(condition if rec.method == OURS else f"paper_{condition}", s)]
                 if condition == "aligned" and rec.firmware is not None:
                     scored.append(("firmware", rec.firmware.scores))
                 for cond, sc in scored:
@@ -473,7 +521,7 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     factory_paths = _paths(sessions, *cfg.factory_session)
     factory_rom = factory_paths["range_of_motion"]
     with FactoryStation(out, factory_rom, factory_rom.with_suffix(".c3d"),
-                        cfg.station_limits) as station:
+                        cfg.station_limits, method=OURS) as station:
         station_progress = progress(f"factory station: fiberhand calibrate factory "
                                     f"{factory_rom.with_suffix('.c3d').name} (beside the base "
                                     f"pass; {station.files['output']})")
@@ -484,8 +532,8 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         base = _pass(sessions, cfg, g, base_tables, None,
                      [_Task(i, k, "base", own_alignment=(i, k) != cfg.factory_session)
                       for i, k in sessions_all],
-                     2 * glove_frames + REFERENCE_WEIGHT * frames,
-                     progress("reference, base tunnels"))
+                     2 * len(METHODS) * glove_frames + REFERENCE_WEIGHT * frames,
+                     progress("reference (both methods), base tunnels"))
         t_base = time.perf_counter() - t0
         factory = station.wait()
         if station_progress is not None:
@@ -502,8 +550,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     aligned = _pass(sessions, cfg, g, factory.tables, refs,
                     [_Task(i, k, "aligned", own_tables=own_tables.get((i, k)), firmware=True,
                            snapshot=(i, k) == cfg.factory_session) for i, k in sessions_all],
-                    2 * glove_frames + 2 * sum(rom_frames[(f"S{i:02d}", k)] for i, k in own_tables),
-                    progress("reference and firmware on the factory tables; transfer"))
+                    2 * len(METHODS) * glove_frames
+                    + 2 * sum(rom_frames[(f"S{i:02d}", k)] for i, k in own_tables),
+                    progress("reference (both methods) and firmware on the factory tables; "
+                             "transfer"))
     t_aligned = time.perf_counter() - t0
     passes = {"base": base, "aligned": aligned}
     table = _table(passes)
@@ -541,18 +591,27 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
             "error_sources": manifest["error_sources"],
             "glove": manifest["glove"],
         },
+        "methods": {"reference": OURS, "paper_method": "paper", "firmware": FIRMWARE_METHOD,
+                    "station": factory.method, "transfer": OURS,
+                    "fidelity_against": f"paper_method.aligned ({FIRMWARE_METHOD})"},
         "reference": {c: table.to_dict()[c] for c in ("base", "aligned")},
         "reference_pooled": {c: table.pooled()[c] for c in ("base", "aligned")},
+        "paper_method": {c: table.to_dict()[f"paper_{c}"] for c in ("base", "aligned")},
+        "paper_method_pooled": {c: table.pooled()[f"paper_{c}"] for c in ("base", "aligned")},
         "firmware": {**table.to_dict()["firmware"], "pooled": table.pooled()["firmware"],
-                     "tables": "aligned", **_firmware_timing(aligned)},
+                     "tables": "aligned", "method": FIRMWARE_METHOD,
+                     **_firmware_timing(aligned)},
         "fidelity": _fidelity_summary(aligned),
         "truth": _truth_summary(passes),
         "calibration": calibration,
         "device": device,
         "self_calibration": _self_calibration_summary(g, cfg.dataset.model, manifest, base),
         "skeleton": _skeleton_summary(cfg.dataset, base),
-        "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings}
+        "recordings": {c: {r.stem: _recording_summary(r) for sp in res for r in _ours(sp)}
                        for c, res in passes.items()},
+        "paper_method_recordings": {
+            c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings
+                if r.method != OURS} for c, res in passes.items()},
         "timing_s": {"simulate": t_sim, "base_pass_beside_station": t_base,
                      "station": factory.report["seconds"], "aligned_pass": t_aligned,
                      "device": t_device},
@@ -561,7 +620,7 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
 
     snapshot = next((sp.snapshot for sp in aligned if sp.snapshot is not None), None)
     files = write_plots(out, passes_scores(passes), snapshot, g, factory.tables)
-    tables = table.render()
+    tables = render_tables(table, calibration)
     summary["plots"] = [f.name for f in files]
     summary["timing_s"]["total"] = time.perf_counter() - started
     path = out / "summary.json"
@@ -573,12 +632,29 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     return DemoResult(summary, tables, out, [path, out / "tables.txt", *files])
 
 
+def render_tables(table: EvaluationTable, calibration: Mapping[str, Any]) -> str:
+    """Tables I and II, each with the note that says which row is which method."""
+    went_on = "" if calibration["passed"] else ": the demo goes on with the record it rejected"
+    note1 = (
+        "Base / Tunnel Aligned: our method (registration in the gratings' own domain, "
+        "--method fiberhand). Paper: Base / Paper: Aligned: the paper's Algorithm 1 on the "
+        "reconstructed, upsampled shape (--method paper). Aligned rows: the factory "
+        f"station's tables (its alignment registered with our method; it said "
+        f"{calibration['verdict']}{went_on}). Firmware (x86): fh_replay on the same aligned "
+        "tables, hand and the paper method's placement; the firmware implements the paper "
+        "method, so its fidelity (summary.json fidelity) is checked against the Paper: "
+        "Aligned row, frame by frame.")
+    note2 = "Rows as in Table I; both phases pooled."
+    return "\n\n".join([table.render_table1() + "\n" + textwrap.fill(note1, 100),
+                        table.render_table2() + "\n" + note2])
+
+
 def _json_default(value: object) -> object:
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
 def passes_scores(passes: Mapping[str, Sequence[_SessionPass]]
                   ) -> dict[str, dict[str, tuple[str, SessionScores]]]:
-    """condition -> recording stem -> (phase, scores), for the plots."""
-    return {c: {r.stem: (r.phase, r.scores) for sp in res for r in sp.recordings}
+    """condition -> recording stem -> (phase, scores) of our method, for the plots."""
+    return {c: {r.stem: (r.phase, r.scores) for sp in res for r in _ours(sp)}
             for c, res in passes.items()}
