@@ -7,7 +7,8 @@
                        [--max-seconds S] [--workers N] [--quiet]
     fiberhand demo     (the same options; --out default build/demo)
     fiberhand budget   [--out DIR] [--motion FILE.npz ...] [--subjects N] [--seed S]
-                       [--max-seconds S] [--no-relock] [--workers N] [--quiet]
+                       [--max-seconds S] [--method fiberhand|paper] [--no-relock]
+                       [--workers N] [--quiet]
     fiberhand replay SESSION.mcap [--out POSES.npz] [--compare] [--placement self|nominal]
                      [--multiplier 3]
     fiberhand device --port URL | --usb VID:PID[:SERIAL]
@@ -642,9 +643,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0, help="dataset seed (0)")
     b.add_argument("--max-seconds", type=positive_seconds, default=None, metavar="S",
                    help="cut every recording to S seconds (quick runs)")
-    b.add_argument("--method", choices=("paper", "fiberhand"), default="paper",
-                   help="stage 1: the paper's Algorithm 1 on the reconstructed shape (default) "
-                        "or ours, registration in the gratings' own domain")
+    b.add_argument("--method", choices=("fiberhand", "paper"), default="fiberhand",
+                   help="stage 1: ours, registration in the gratings' own domain (default), or "
+                        "the paper's Algorithm 1 on the reconstructed shape (the sensing floor "
+                        "keeps the paper's either way)")
     b.add_argument("--no-relock", action="store_true",
                    help="registration without the wrong-minimum relock (the paper's tracker)")
     b.add_argument("--workers", type=positive_int, default=None,

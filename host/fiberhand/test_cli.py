@@ -201,6 +201,11 @@ def _hostile_cases(tmp: Path) -> list[tuple[list[str], str]]:
         ([*factory, "--out", str(tmp)], "is a directory"),
         ([*factory, "--out", out, "--limits", "max_fmkpe_mm=nan"], "finite number >= 0"),
         ([*factory, "--out", out, "--limits", "min_scored_frames=-5"], "finite number >= 0"),
+        ([*factory, "--out", out, "--limits", "max_alignment_sigma_mm=inf"],
+         "finite number >= 0"),
+        ([*factory, "--out", out, "--method", "ours"], "invalid choice: 'ours'"),
+        ([*factory, "--out", out, "--rejected-out", out], "--rejected-out must not be --out"),
+        (["budget", "--out", out, "--method", "ours"], "invalid choice: 'ours'"),
         (["can-bridge", "--port", "socket://h"], "expected socket://HOST:PORT"),
         (["can-monitor", "--timeout", "inf"], "finite number of seconds"),
     ]
@@ -233,3 +238,18 @@ def test_the_replay_multiplier_bound_is_the_firmwares() -> None:
               / "register.hpp").read_text()
     found = re.search(r"constexpr int kMaxRegisterMultiplier = (\d+);", header)
     assert found and int(found.group(1)) == FIRMWARE_MAX_MULTIPLIER
+
+
+def test_our_method_is_the_default_and_the_papers_stays_selectable() -> None:
+    """`calibrate factory` / `transfer` and `budget` register with ours unless told
+    ``--method paper``."""
+    from fiberhand.cli import build_parser
+
+    parser = build_parser()
+    factory = ["calibrate", "factory", "--glove", __file__, "--mocap", __file__,
+               "--glove-id", "G", "--out", "x.pb"]
+    transfer = ["calibrate", "transfer", "--calibration", __file__, "--glove", __file__,
+                "--mocap", __file__]
+    for argv in (factory, transfer, ["budget"]):
+        assert parser.parse_args(argv).method == "fiberhand", argv
+        assert parser.parse_args([*argv, "--method", "paper"]).method == "paper", argv

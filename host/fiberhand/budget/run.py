@@ -80,9 +80,9 @@ class BudgetConfig:
     """What the budget simulates: ``n_subjects`` subjects (ANSUR, seeded), one don each,
     the range of motion and the manipulation phase (``motion_files``), every recording
     cut to ``max_seconds`` if given. ``relock``: the registration's wrong-minimum check;
-    ``method``: stage 1's (`reference.register_session`). The sensing floor keeps the
-    paper method: it integrates the true curvature into a local shape, which only
-    Algorithm 1 takes."""
+    ``method``: stage 1's (`reference.register_session`), ours by default. The sensing
+    floor keeps the paper method: it integrates the true curvature into a local shape,
+    which only Algorithm 1 takes."""
 
     motion_files: tuple[Path, ...] = field(default_factory=lambda: tuple(default_motion_files()))
     n_subjects: int = 1
@@ -90,7 +90,7 @@ class BudgetConfig:
     max_seconds: float | None = None
     multiplier: int = 3
     relock: bool = True
-    method: RegistrationMethod = "paper"
+    method: RegistrationMethod = "fiberhand"
 
     def dataset(self, world: World) -> DatasetConfig:
         return DatasetConfig(self.motion_files, self.n_subjects, 1, self.seed, world.model,

@@ -16,7 +16,9 @@ from fiberhand.recording import read_session
 from fiberhand.simulator.data import data_file
 from fiberhand.simulator.sensor import DEFAULT_ERROR_SOURCES
 
-SHORT = BudgetConfig((data_file("motion/leap/wave_hand11_right.npz"),), max_seconds=2.0)
+#: The paper method: the relock counters below are its tracker's (ours has no relock).
+SHORT = BudgetConfig((data_file("motion/leap/wave_hand11_right.npz"),), max_seconds=2.0,
+                     method="paper")
 NAMES = ("clean", "sensing_floor", "sources.marker_noise_mm")
 
 
