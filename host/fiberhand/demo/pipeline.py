@@ -33,6 +33,10 @@ rows and its fidelity are held against the paper method's reference.
    shares (`fiberhand.firmware.fidelity`); and each other session's range of
    motion once more on its own alignment with our method (the transfer:
    F.MKPE with the factory session's alignment minus with its own).
+   Then, for the evaluation only, our method once more on the simulator's
+   true tunnel tables ("oracle": what a perfect alignment would give), the
+   yardstick of the station's gain (``calibration.gain_mm`` against
+   ``calibration.oracle_gain_mm``).
 5. The device (`fiberhand.demo.device_link`): the station's record written
    to the x86 device process with ``fiberhand device write-calib`` (a
    factory write) and verified, then per don its wearer (a user-level
@@ -45,8 +49,9 @@ rows and its fidelity are held against the paper method's reference.
 Only the recordings cross between stages: the glove side reads wavelength
 frames, the evaluation reads mocap frames (the station reads the C3D); the
 simulator's truth is used for the evaluation against the true pose
-(``truth``) and diagnostics (``tunnel_vs_truth_mm``, the self-calibration
-against the true hub seat), never by the pipeline.
+(``truth``) and diagnostics (``tunnel_vs_truth_mm``, the oracle pass on the
+true tunnels, the self-calibration against the true hub seat), never by the
+pipeline.
 """
 
 from __future__ import annotations
@@ -186,7 +191,8 @@ class _Task:
 
     subject: int
     session: int
-    condition: str  # "base" or "aligned"
+    condition: str  # "base", "aligned" or "oracle"
+    methods: tuple[RegistrationMethod, ...] = METHODS
     own_alignment: bool = False  # estimate the session's own alignment (base pass)
     own_tables: Mapping[str, TunnelTable] | None = None  # re-run RoM on them (aligned pass)
     firmware: bool = False
@@ -202,9 +208,9 @@ def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, 
     shape = scale_hand(meta.hand_length_mm, meta.hand_breadth_mm)
     registered = {(m, p): register_session(data, glove.fiber, tables, method=m,
                                            progress=advancer())
-                  for m in METHODS for p, data in recs.items()}
+                  for m in task.methods for p, data in recs.items()}
     placements = {m: calibrate_placement(registered[(m, "range_of_motion")], shape,
-                                         glove.hub.placement) for m in METHODS}
+                                         glove.hub.placement) for m in task.methods}
     out: list[_Recorded] = []
     refs: dict[str, SessionReference] = {}
     own_alignment = own_scores = snapshot = None
@@ -222,7 +228,7 @@ def _session_pass(folder: Path, task: _Task, glove: Glove, tables: Mapping[str, 
             ref = session_reference(session_data, glove, skeleton.shape,
                                     progress=advancer(REFERENCE_WEIGHT))
         refs[stem] = ref
-        for method in METHODS:
+        for method in task.methods:
             reg = registered[(method, phase)]
             posed = solve_session(reg, shape, placements[method], progress=advancer())
             scores = score_session(ref, reg.t_ns, reg.fibers_mm, reg.ok, posed.landmarks_mm)
@@ -449,6 +455,22 @@ def _table(passes: Mapping[str, list[_SessionPass]]) -> EvaluationTable:
     return table
 
 
+def _alignment_gains(table: EvaluationTable) -> dict[str, Any]:
+    """Our method's F.MKPE gain (base minus aligned, against the mocap reference) per phase,
+    and the gain the true tunnels give (base minus oracle), with their ratio."""
+    cells = table.to_dict()
+
+    def gain(condition: str, phase: str) -> float | None:
+        a, b = cells["base"][phase]["fmkpe_mm"], cells[condition][phase]["fmkpe_mm"]
+        return None if a is None or b is None else a - b
+
+    gains = {p: gain("aligned", p) for p in PHASES}
+    oracle = {p: gain("oracle", p) for p in PHASES}
+    fraction = {p: (g / o if g is not None and o is not None and o > 0 else None)
+                for p, g, o in zip(PHASES, gains.values(), oracle.values(), strict=True)}
+    return {"gain_mm": gains, "oracle_gain_mm": oracle, "gain_fraction_of_oracle": fraction}
+
+
 def _recording_summary(rec: _Recorded) -> dict[str, Any]:
     s = rec.scores
 
@@ -555,15 +577,24 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
                     progress("reference (both methods) and firmware on the factory tables; "
                              "transfer"))
     t_aligned = time.perf_counter() - t0
-    passes = {"base": base, "aligned": aligned}
+    # Evaluation only: what a perfect tunnel alignment would give (the simulator's true
+    # tunnels), the yardstick of the station's gain.
+    truth_bias = glove_instance(g, int(manifest["glove"]["glove_seed"]), ds.model).tunnel_bias
+    t0 = time.perf_counter()
+    oracle = _pass(sessions, cfg, g,
+                   as_stored(build_tunnel_tables(g, multiplier, alignment=dict(truth_bias))),
+                   refs, [_Task(i, k, "oracle", methods=(OURS,)) for i, k in sessions_all],
+                   2 * glove_frames, progress("reference (our method) on the true tunnels "
+                                              "(evaluation only)"))
+    t_oracle = time.perf_counter() - t0
+    passes = {"base": base, "aligned": aligned, "oracle": oracle}
     table = _table(passes)
     transfers = [TransferScore(_name(i, k), _rom(sp).scores.fmkpe_mm, sp.own_scores.fmkpe_mm,
                                {d: v["applied"] for d, v in own[(i, k)][1].items()})
                  for (i, k), sp in zip(sessions_all, aligned, strict=True)
                  if sp.own_scores is not None]
-    calibration = calibration_summary(
-        factory, g, glove_instance(g, int(manifest["glove"]["glove_seed"]), ds.model).tunnel_bias,
-        transfers)
+    calibration = {**calibration_summary(factory, g, truth_bias, transfers),
+                   **_alignment_gains(table)}
     t0 = time.perf_counter()
     device = run_device_stage(out, _device_dons(sessions, aligned), factory,
                               progress("device: flash the calibration, replay over the link"))
@@ -594,8 +625,8 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         "methods": {"reference": OURS, "paper_method": "paper", "firmware": FIRMWARE_METHOD,
                     "station": factory.method, "transfer": OURS,
                     "fidelity_against": f"paper_method.aligned ({FIRMWARE_METHOD})"},
-        "reference": {c: table.to_dict()[c] for c in ("base", "aligned")},
-        "reference_pooled": {c: table.pooled()[c] for c in ("base", "aligned")},
+        "reference": {c: table.to_dict()[c] for c in ("base", "aligned", "oracle")},
+        "reference_pooled": {c: table.pooled()[c] for c in ("base", "aligned", "oracle")},
         "paper_method": {c: table.to_dict()[f"paper_{c}"] for c in ("base", "aligned")},
         "paper_method_pooled": {c: table.pooled()[f"paper_{c}"] for c in ("base", "aligned")},
         "firmware": {**table.to_dict()["firmware"], "pooled": table.pooled()["firmware"],
@@ -611,10 +642,10 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
                        for c, res in passes.items()},
         "paper_method_recordings": {
             c: {r.stem: _recording_summary(r) for sp in res for r in sp.recordings
-                if r.method != OURS} for c, res in passes.items()},
+                if r.method != OURS} for c, res in passes.items() if c != "oracle"},
         "timing_s": {"simulate": t_sim, "base_pass_beside_station": t_base,
                      "station": factory.report["seconds"], "aligned_pass": t_aligned,
-                     "device": t_device},
+                     "oracle_pass": t_oracle, "device": t_device},
     }
     from fiberhand.demo.plots import write_plots
 
@@ -643,7 +674,8 @@ def render_tables(table: EvaluationTable, calibration: Mapping[str, Any]) -> str
         f"{calibration['verdict']}{went_on}). Firmware (x86): fh_replay on the same aligned "
         "tables, hand and the paper method's placement; the firmware implements the paper "
         "method, so its fidelity (summary.json fidelity) is checked against the Paper: "
-        "Aligned row, frame by frame.")
+        "Aligned row, frame by frame. True Tunnels: our method on the simulator's true tunnel "
+        "tables, what a perfect alignment would give (evaluation only).")
     note2 = "Rows as in Table I; both phases pooled."
     return "\n\n".join([table.render_table1() + "\n" + textwrap.fill(note1, 100),
                         table.render_table2() + "\n" + note2])
@@ -655,6 +687,6 @@ def _json_default(value: object) -> object:
 
 def passes_scores(passes: Mapping[str, Sequence[_SessionPass]]
                   ) -> dict[str, dict[str, tuple[str, SessionScores]]]:
-    """condition -> recording stem -> (phase, scores) of our method, for the plots."""
+    """base / aligned -> recording stem -> (phase, scores) of our method, for the plots."""
     return {c: {r.stem: (r.phase, r.scores) for sp in res for r in _ours(sp)}
-            for c, res in passes.items()}
+            for c, res in passes.items() if c in ("base", "aligned")}

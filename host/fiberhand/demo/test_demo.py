@@ -56,11 +56,12 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     assert summary["methods"]["reference"] == "fiberhand"
     assert summary["methods"]["paper_method"] == summary["methods"]["firmware"] == "paper"
     assert summary["methods"]["station"] == "fiberhand"
-    for section in ("reference", "paper_method"):
-        for condition in ("base", "aligned"):
+    for section, conditions in (("reference", {"base", "aligned", "oracle"}),
+                                ("paper_method", {"base", "aligned"})):
+        for condition in conditions:
             for phase in ("range_of_motion", "manipulation"):
                 _finite_cell(summary[section][condition][phase])
-        assert set(summary[f"{section}_pooled"]) == {"base", "aligned"}
+        assert set(summary[f"{section}_pooled"]) == conditions
     # The two methods register differently: the same frames, other figures.
     ours, paper = (summary[s]["base"]["range_of_motion"] for s in ("reference", "paper_method"))
     assert ours["n_frames"] == paper["n_frames"] and ours["fmkpe_mm"] != paper["fmkpe_mm"]
@@ -87,6 +88,13 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     assert all(tables[d].to_bytes() == nominal[d].to_bytes() for d in DIGITS)
     for section in ("reference", "paper_method"):
         assert summary[section]["aligned"] == summary[section]["base"]
+    # So the station gained nothing; the true tunnels (another table) give another figure.
+    for phase in ("range_of_motion", "manipulation"):
+        base_f = summary["reference"]["base"][phase]["fmkpe_mm"]
+        oracle_f = summary["reference"]["oracle"][phase]["fmkpe_mm"]
+        assert cal["gain_mm"][phase] == 0.0 and oracle_f != base_f
+        assert cal["oracle_gain_mm"][phase] == pytest.approx(base_f - oracle_f)
+        assert cal["gain_fraction_of_oracle"][phase] in (None, 0.0)
     report = json.loads(Path(cal["files"]["report"]).read_text())
     assert report["verdict"] == "FAIL" and report["reason"] == cal["reason"]
     assert report["method"] == "fiberhand" and report["inputs"]["mocap_format"] == "c3d"
@@ -107,7 +115,7 @@ def test_summary_has_the_documented_keys(tiny) -> None:
     assert fw["glove_frames"] == ds["glove_frames"] and fw["x86_replay_us_per_frame"] > 0
     assert fw["method"] == "paper"
     truth = summary["truth"]
-    assert set(truth) == {"base", "aligned", "firmware", "mocap_reference",
+    assert set(truth) == {"base", "aligned", "oracle", "firmware", "mocap_reference",
                           "mocap_reference_all_digits", "paper_method"}
     assert set(truth["paper_method"]) == {"base", "aligned"}
     for source in [*(v for k, v in truth.items() if k != "paper_method"),
@@ -149,7 +157,8 @@ def test_tables_plots_and_recordings_are_written(tiny) -> None:
     out, result = tiny
     assert "Table I" in result.tables and "Table II" in result.tables
     lines = result.tables.splitlines()
-    for title in ("Base", "Tunnel Aligned", "Paper: Base", "Paper: Aligned", "Firmware (x86)"):
+    for title in ("Base", "Tunnel Aligned", "True Tunnels", "Paper: Base", "Paper: Aligned",
+                  "Firmware (x86)"):
         rows = [ln for ln in lines if ln.startswith(f"{title}  ")]  # padded: a table row
         assert len(rows) == 2, title  # one in each table
     # The caption says which row is which method, and what the firmware is held against.

@@ -1,16 +1,18 @@
 """Accumulate per-frame errors and report them as the paper's Tables I and II.
 
 Cells: condition ("base": the glove's nominal tunnel tables; "aligned":
-after the mocap-aided tunnel alignment; "paper_base" / "paper_aligned": the
-same two registered with the paper's method where a run holds both methods
-(the demo), the unprefixed pair then being ours; "firmware": the x86
-firmware build on the aligned tables; "transferred": registered with a
-tunnel alignment estimated on another session) x phase ("range_of_motion",
-"manipulation"). Each metric is the mean over the frames where it is
-defined: a frame's fiber-to-marker / MKPE / F.MKPE when at least one digit
-was valid, a finger's F.MKPE over the frames where all that finger's markers
-were visible. Table II (per fingertip) pools both phases, as the paper's
-table has one row per condition.
+after the mocap-aided tunnel alignment; "oracle": on the simulator's true
+tunnels (what a perfect alignment would give; simulated data only);
+"paper_base" / "paper_aligned": the same two registered with the paper's
+method where a run holds both methods (the demo), the unprefixed pair then
+being ours; "firmware": the x86 firmware build on the aligned tables;
+"transferred": registered with a tunnel alignment estimated on another
+session) x phase ("range_of_motion", "manipulation"). Each metric is the
+mean over the frames where it is defined: a frame's fiber-to-marker / MKPE
+/ F.MKPE when at least one digit was valid, a finger's F.MKPE over the
+frames where all that finger's markers were visible. Table II (per
+fingertip) pools both phases, as the paper's table has one row per
+condition.
 """
 
 from __future__ import annotations
@@ -26,10 +28,11 @@ from numpy.typing import ArrayLike
 from fiberhand.evaluation.metrics import FiberToMarker, KeypointErrors
 from fiberhand.handmodel import DIGITS
 
-CONDITIONS: tuple[str, ...] = ("base", "aligned", "paper_base", "paper_aligned", "firmware",
-                               "transferred")
+CONDITIONS: tuple[str, ...] = ("base", "aligned", "oracle", "paper_base", "paper_aligned",
+                               "firmware", "transferred")
 PHASES: tuple[str, ...] = ("range_of_motion", "manipulation")
-CONDITION_TITLES = {"base": "Base", "aligned": "Tunnel Aligned", "paper_base": "Paper: Base",
+CONDITION_TITLES = {"base": "Base", "aligned": "Tunnel Aligned", "oracle": "True Tunnels",
+                    "paper_base": "Paper: Base",
                     "paper_aligned": "Paper: Aligned", "firmware": "Firmware (x86)",
                     "transferred": "Transferred"}
 PHASE_TITLES = {"range_of_motion": "Range of Motion", "manipulation": "Manipulation"}
