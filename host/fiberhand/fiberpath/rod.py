@@ -6,7 +6,7 @@ surfaces in, a centerline out). A discretised Euler elastica:
     E = sum_i EI/2 kappa_i^2 ds                     bending (kappa_i: below)
       + sum_i EA/2 (|x_{i+1} - x_i| - ds)^2 / ds    axial (the tube does not stretch)
       + sum_j k_loop/2 (dist(loop_j, rod) - play)_+^2   fabric loops
-      + sum_j k_wall/2 (dist(wall_j, rod) - play_b)_+^2 the hub bore's wall
+      + sum_j k_wall/2 (s sp((dist(wall_j, rod) - play_b) / s))^2   the hub bore's wall
       + sum_i k_skin/2 depth_i^2 ds                 unilateral skin contact
 
 with kappa_i = |x_{i-1} - 2 x_i + x_{i+1}| / ds^2, over the N - 1 free
@@ -16,9 +16,12 @@ clamped: node 0 and a ghost node ds behind it along the start direction
 direction (the hub tunnel). The length is free because the fiber slides
 through the tunnel (its natural boundary condition: no axial force there).
 The wall points are the bore's centerline sampled where the rod runs
-inside the hub: each holds the rod's nearest point within the bore's
-radial play of the centerline (the tube tilts in its bore; a stiff
-unilateral spring beyond the play, the same term as a loop's).
+inside the hub: each holds the nearest point of the rod's smooth curve (not
+its node polyline, whose corners slide past the contact) within the bore's
+radial play of the centerline (the tube tilts in its bore; a stiff spring
+beyond the play, softplus-smoothed over s = 5 um, sp(t) = ln(1 + e^t)). The
+node matrix carries the wall's exact curvature round the bore's axis, which
+Gauss-Newton's J^T J misses (README.md, "The bore").
 
 `solve_rod` is Levenberg-Marquardt on these residuals with the analytic
 Jacobian (n = 3 (N - 1) + 1 unknowns; banded normal equations bordered by
@@ -112,6 +115,13 @@ BORE_PLAY_MM = 0.5 * (HUB_BORE_DIAMETER_MM - TUBE_OD_MM)
 #: bending moment EI kappa = 6.5 N mm at 0.1 1/mm over a lever of about 3 mm)
 #: enters the wall by 2 um.
 BORE_WALL_N_PER_MM = 1000.0
+#: Smoothing length of the bore's wall (mm), numerical: the penalty acts on
+#: softplus((d - play) / s) s, as the skin's, so the Gauss-Newton model sees the
+#: wall a step before the rod reaches it (with a hard wall a solve could crawl
+#: towards a wall point it was about to touch and stop short of it). A contact
+#: of F rests at d - play = s ln(exp(F / (k s)) - 1): 23 um inside the play at
+#: 0.05 N, 8 um inside at 1 N, 9 um beyond it at 10 N.
+BORE_WALL_SMOOTHING_MM = 0.005
 #: Skin contact penalty (N/mm^2, per mm of rod): stiff enough that a contact
 #: load of 0.1 N/mm sinks 1 um; the dorsal skin over bone is treated as
 #: rigid (README.md).
@@ -122,6 +132,10 @@ SKIN_STIFFNESS_N_PER_MM2 = 100.0
 SKIN_SMOOTHING_MM = 0.05
 #: Signed depths below -SKIN_SMOOTHING_FLOOR smoothing lengths count as far outside.
 SKIN_SMOOTHING_FLOOR = 20.0
+#: The same for the bore's wall (numerical): 12 smoothing lengths inside the play the
+#: softplus is 6e-6 s (a force of 3e-5 N), and its slope, what the Gauss-Newton model
+#: sees of the wall, 6e-6; each wall point nearer the play costs a Newton search.
+WALL_SMOOTHING_FLOOR = 12.0
 
 
 _EYE3 = np.eye(3)
@@ -264,10 +278,11 @@ class RodProblem:
     """A rod clamped at ``start`` (leaving along ``start_dir``) and ``end`` (along ``end_dir``).
 
     loops (m, 3): loop centres the rod must pass through (within play, then
-    a spring); walls (k, 3): points of a bore's centerline the rod must pass
-    within ``wall_play_mm`` of (then a stiff spring: the bore's wall); skin:
-    the surface it may not enter. Stiffnesses default to the module's
-    physical constants.
+    a spring; the node polyline's nearest point); walls (k, 3): points of a
+    bore's centerline the rod's smooth curve must pass within ``wall_play_mm``
+    of (then a stiff spring, softplus-smoothed: the bore's wall); skin: the
+    surface it may not enter. Stiffnesses default to the module's physical
+    constants.
     """
 
     start: FloatArray
@@ -285,8 +300,7 @@ class RodProblem:
     wall_play_mm: float = BORE_PLAY_MM
     wall_n_per_mm: float = BORE_WALL_N_PER_MM
     # Softplus smoothing of the wall (mm, numerical; 0: the hard (dist - play)_+ of a loop).
-    # Tried at 0.01-0.02 mm against the ROM's stalled fist solves: no more robust (README.md).
-    wall_smoothing_mm: float = 0.0
+    wall_smoothing_mm: float = BORE_WALL_SMOOTHING_MM
 
 
 @dataclass(frozen=True)
@@ -325,23 +339,32 @@ def _bending_blocks(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 
 @lru_cache(maxsize=64)
-def _band_index(n: int) -> tuple[IntArray, IntArray]:
-    """Where the node blocks' entries go in banded upper storage, ab[8 + i - j, j] = A[i, j].
+def _band_index(n: int, reach: int = 2) -> tuple[IntArray, IntArray]:
+    """Where the node blocks' entries go in banded upper storage, ab[kd + i - j, j] = A[i, j].
 
-    Blocks b0 (N - 1, 3, 3) on the node diagonal, b1 (N - 2, 3, 3) and b2
-    (N - 3, 3, 3) one and two nodes above it, raveled and concatenated;
-    ``pick`` selects the entries on or above the diagonal, ``target`` is
-    where each goes in the raveled (9, 3 (N - 1)) storage.
+    Blocks b0 (N - 1, 3, 3) on the node diagonal, b1 (N - 2, 3, 3), b2
+    (N - 3, 3, 3) (and with ``reach`` 3, b3 (N - 4, 3, 3)) one, two (three)
+    nodes above it, raveled and concatenated; ``pick`` selects the entries on
+    or above the diagonal, ``target`` is where each goes in the raveled
+    (kd + 1, 3 (N - 1)) storage, kd = 3 reach + 2 (8; 11 with the bore's wall,
+    whose contacts couple four neighbouring nodes).
     """
+    kd = 3 * reach + 2
     rows, cols = [], []
-    for count, off in ((n - 1, 0), (n - 2, 1), (n - 3, 2)):
-        k, bi, bj = np.meshgrid(np.arange(count), np.arange(3), np.arange(3), indexing="ij")
+    for off in range(reach + 1):
+        k, bi, bj = np.meshgrid(np.arange(n - 1 - off), np.arange(3), np.arange(3), indexing="ij")
         rows.append((3 * k + bi).ravel())
         cols.append((3 * (k + off) + bj).ravel())
     i, j = np.concatenate(rows), np.concatenate(cols)
     pick = np.flatnonzero(j >= i)
-    target = (8 + i[pick] - j[pick]) * 3 * (n - 1) + j[pick]
+    target = (kd + i[pick] - j[pick]) * 3 * (n - 1) + j[pick]
     return target.astype(np.intp), pick.astype(np.intp)
+
+
+#: Largest distance of the walls' curve (`_Rod._walls`) from the node polyline on a
+#: segment, per unit of its end nodes' second differences: max over u of
+#: u (1 - u) (2 - u) / 6 (and of u (1 - u) (1 + u) / 6), at u = 1 -+ 1/sqrt(3).
+_CURVE_BULGE = 0.0642
 
 
 @dataclass
@@ -353,11 +376,78 @@ class _State:
     w_b: float
     r: FloatArray
     unit: FloatArray  # (N, 3) segment directions
-    # Pulled loops and walls: residual block, nearest segment, its parameter, d r / d q.
+    # Pulled loops: residual block, nearest segment, its parameter, d r / d q.
     loops: list[tuple[int, int, float, FloatArray]]
     depth: FloatArray  # (N - 1,) at the free nodes
     dgrad: FloatArray  # (N - 1, 3)
     w_c: float
+    # Pulled wall points: residual block, first free node k0, d r / d x_k (m, 3, 3) and the
+    # rows of their part of the node matrix (m, 2, 3) for free nodes k0 .. k0 + m - 1.
+    walls: list[tuple[int, int, FloatArray, FloatArray]] = field(default_factory=list)
+
+
+Vec3 = tuple[float, float, float]
+
+
+def _curve_at(
+    xi: list[float], xj: list[float], di: list[float], dj: list[float], u: float
+) -> tuple[Vec3, Vec3, Vec3]:
+    """The walls' curve at u on the segment from node xi to xj whose second differences are
+    di, dj (`_Rod._walls`), and its first two u-derivatives (Python floats: 3-vectors cost
+    more in numpy's per-call overhead than in arithmetic)."""
+    uu = 1.0 - u
+    a = -u * uu * (2.0 - u) / 6.0
+    b = -u * uu * (1.0 + u) / 6.0
+    da = -(2.0 - 6.0 * u + 3.0 * u * u) / 6.0
+    db = -(1.0 - 3.0 * u * u) / 6.0
+    q = (
+        uu * xi[0] + u * xj[0] + a * di[0] + b * dj[0],
+        uu * xi[1] + u * xj[1] + a * di[1] + b * dj[1],
+        uu * xi[2] + u * xj[2] + a * di[2] + b * dj[2],
+    )
+    q1 = (
+        xj[0] - xi[0] + da * di[0] + db * dj[0],
+        xj[1] - xi[1] + da * di[1] + db * dj[1],
+        xj[2] - xi[2] + da * di[2] + db * dj[2],
+    )
+    q2 = (uu * di[0] + u * dj[0], uu * di[1] + u * dj[1], uu * di[2] + u * dj[2])
+    return q, q1, q2
+
+
+#: Newton steps of the nearest point on the walls' curve: converged when the parameter moves
+#: less than this (numerical; it converges quadratically, in 2-4 steps from the polyline's).
+_CURVE_TOL = 1e-13
+
+
+def _curve_nearest(
+    x: list[list[float]], d2: list[list[float]], c: list[float], i: int, u: float
+) -> tuple[float, int, Vec3, Vec3]:
+    """The nearest point to c of the walls' curve through nodes x (second differences d2),
+    by Newton from segment i at u.
+
+    Returns its parameter, its segment, q - c and dq/du. The parameter runs on into
+    a neighbouring segment past a node; it stops at the rod's ends.
+    """
+    n = len(x) - 1
+    q, q1, q2 = _curve_at(x[i], x[i + 1], d2[i], d2[i + 1], u)
+    for _ in range(30):
+        dq = (q[0] - c[0], q[1] - c[1], q[2] - c[2])
+        t1 = q1[0] * q1[0] + q1[1] * q1[1] + q1[2] * q1[2]
+        fp = max(t1 + dq[0] * q2[0] + dq[1] * q2[1] + dq[2] * q2[2], 0.5 * t1)
+        step = -(dq[0] * q1[0] + dq[1] * q1[1] + dq[2] * q1[2]) / fp
+        if abs(step) < _CURVE_TOL:
+            return u, i, dq, q1
+        u_new = u + step
+        if u_new < 0.0 and i > 0:
+            i, u_new = i - 1, u_new + 1.0
+        elif u_new > 1.0 and i < n - 1:
+            i, u_new = i + 1, u_new - 1.0
+        u_new = min(max(u_new, 0.0), 1.0)
+        if u_new == u:  # held at the rod's end
+            return u, i, dq, q1
+        u = u_new
+        q, q1, q2 = _curve_at(x[i], x[i + 1], d2[i], d2[i + 1], u)
+    return u, i, (q[0] - c[0], q[1] - c[1], q[2] - c[2]), q1
 
 
 class _Rod:
@@ -368,6 +458,13 @@ class _Rod:
     curvature at an end node is that of the rod continued by its reflection
     across the clamp's line (the second-order clamp condition),
     2 (I - t t^T)(x_1 - x_0) / ds^2, with half weight (trapezoid rule).
+
+    A loop holds the node polyline's nearest point; a wall point the nearest
+    point of the rod's smooth curve (`_walls`): the polyline's corners, which
+    slide past a contact as the rod slides through the bore's mouth, would
+    make the wall's distance jump by up to the chord's sagitta (ds^2 kappa / 8,
+    tens of um at the mouth, tens of N at the wall's stiffness) and
+    Levenberg-Marquardt crawl along the slide (README.md, "The bore").
     """
 
     def __init__(self, problem: RodProblem, n_segments: int, length0: float) -> None:
@@ -376,19 +473,25 @@ class _Rod:
         # Axial weight from the starting segment length: a penalty weight, held fixed.
         self.w_axial = float(np.sqrt(problem.axial_n / (length0 / n_segments)))
         self.w_loop = float(np.sqrt(problem.loop_n_per_mm))
-        # Loops and wall points alike: centre, play and weight of each.
-        m, k = problem.loops.shape[0], problem.walls.shape[0]
-        self.centres = np.vstack([problem.loops, problem.walls]) if k else problem.loops
-        self.n_centres = m + k
-        self.plays = [problem.loop_play_mm] * m + [problem.wall_play_mm] * k
-        self.weights = [self.w_loop] * m + [float(np.sqrt(problem.wall_n_per_mm))] * k
-        self.smoothing = [0.0] * m + [problem.wall_smoothing_mm] * k
+        self.w_wall = float(np.sqrt(problem.wall_n_per_mm))
+        # Loops then wall points: their residual blocks in this order.
+        self.n_loops = problem.loops.shape[0]
+        self.n_centres = self.n_loops + problem.walls.shape[0]
+        # A wall contact couples four neighbouring nodes: the banded matrix reaches further.
+        self.reach = 3 if problem.walls.shape[0] else 2
+        self.wall_reach_mm = (
+            float(np.sqrt(np.max(np.sum((problem.walls - problem.end) ** 2, axis=1))))
+            if problem.walls.shape[0] else 0.0
+        )
         ta, tb = problem.start_dir, problem.end_dir
         self.perp_a = np.sqrt(2.0) * (_EYE3 - ta[:, None] * ta[None, :])
         self.perp_b = np.sqrt(2.0) * (_EYE3 - tb[:, None] * tb[None, :])
         # The clamps' blocks of J^T J, up to the bending weight.
         self.perp_aa = self.perp_a.T @ self.perp_a
         self.perp_bb = self.perp_b.T @ self.perp_b
+        # An end node's second difference, the rod continued by its reflection: 2 (I - t t^T).
+        self.refl_a = np.sqrt(2.0) * self.perp_a
+        self.refl_b = np.sqrt(2.0) * self.perp_b
 
     def nodes(self, z: FloatArray) -> FloatArray:
         x = np.empty((self.n + 1, 3))
@@ -398,12 +501,12 @@ class _Rod:
     def evaluate(self, z: FloatArray) -> _State:
         p, n = self.p, self.n
         nb = 3 * (n + 1)
-        n_loops = self.n_centres
+        n_loops = self.n_loops
         ds = float(z[-1]) / n
         x = self.nodes(z)
         w_b = math.sqrt(p.bending_n_mm2 / ds**3)
-        # Residuals written in place: bending, axial, loops, skin.
-        r = np.empty(nb + n + 3 * n_loops + n - 1)
+        # Residuals written in place: bending, axial, loops, walls, skin.
+        r = np.empty(nb + n + 3 * self.n_centres + n - 1)
         r[0:3] = self.perp_a @ (x[1] - x[0])
         r[3 : nb - 3] = (x[:-2] - 2.0 * x[1:-1] + x[2:]).ravel()
         r[nb - 3 : nb] = self.perp_b @ (x[-2] - x[-1])
@@ -416,35 +519,17 @@ class _Rod:
         r_loop[:] = 0.0
         loops: list[tuple[int, int, float, FloatArray]] = []
         if n_loops:
-            c = self.centres[:, None, :]
+            c = p.loops[:, None, :]
             u = np.einsum("mij,ij->mi", c - x[:-1], seg) / seg_len**2
             u = np.minimum(np.maximum(u, 0.0), 1.0)
             q = x[:-1] + u[..., None] * seg - c
             dist2 = np.einsum("mij,mij->mi", q, q)
+            play, w = p.loop_play_mm, self.w_loop
             for j, i in enumerate(np.argmin(dist2, axis=1).tolist()):
                 de = math.sqrt(dist2[j, i])
-                play, sm = self.plays[j], self.smoothing[j]
-                if sm > 0.0 and de > play - SKIN_SMOOTHING_FLOOR * sm and de > 0.0:
-                    # A wall: softplus of the distance beyond the play (as the skin).
-                    w = self.weights[j]
-                    tw = (de - play) / sm
-                    h = sm * math.log1p(math.exp(tw)) if tw < 30.0 else de - play
-                    dh = 0.5 * (1.0 + math.tanh(0.5 * tw))
-                    e = [v / de for v in q[j, i].tolist()]
-                    f = w * h
-                    r_loop[3 * j : 3 * j + 3] = [f * v for v in e]
-                    g = h / de
-                    # w (h' e e^T + h / d (I - e e^T))
-                    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-                    ee = [ea * eb for ea in e for eb in e]
-                    dr = np.array(
-                        [w * (dh * v + g * (d - v)) for v, d in zip(ee, eye, strict=True)]
-                    )
-                    loops.append((j, i, float(u[j, i]), dr.reshape(3, 3)))
-                elif sm == 0.0 and de > play:
+                if de > play:
                     # 3-vectors in Python floats: the same IEEE operations as numpy's
                     # elementwise ones, without their per-call cost.
-                    w = self.weights[j]
                     e = [v / de for v in q[j, i].tolist()]
                     f = w * (de - play)
                     r_loop[3 * j : 3 * j + 3] = [f * v for v in e]
@@ -455,6 +540,8 @@ class _Rod:
                     dr = np.array([w * (v + g * (d - v)) for v, d in zip(ee, eye, strict=True)])
                     # Within the play the block is zero: only pulled ones are kept.
                     loops.append((j, i, float(u[j, i]), dr.reshape(3, 3)))
+        r_wall = r[nb + n + 3 * n_loops : nb + n + 3 * self.n_centres]
+        walls = self._walls(x, seg, seg_len, r_wall) if r_wall.size else []
         signed, sgrad = p.skin.depth(x[1:-1], -SKIN_SMOOTHING_FLOOR * SKIN_SMOOTHING_MM)
         # Softplus of the signed depth: the contact force sets in over about
         # SKIN_SMOOTHING_MM instead of at once, so the Gauss-Newton model sees the
@@ -463,8 +550,142 @@ class _Rod:
         depth = SKIN_SMOOTHING_MM * np.logaddexp(0.0, t)
         dgrad = (0.5 * (1.0 + np.tanh(0.5 * t)))[:, None] * sgrad
         w_c = math.sqrt(p.skin_n_per_mm2 * ds)
-        r[nb + n + 3 * n_loops :] = w_c * depth
-        return _State(x, ds, w_b, r, seg / seg_len[:, None], loops, depth, dgrad, w_c)
+        r[nb + n + 3 * self.n_centres :] = w_c * depth
+        return _State(x, ds, w_b, r, seg / seg_len[:, None], loops, depth, dgrad, w_c, walls)
+
+    def _second_differences(self, x: FloatArray) -> FloatArray:
+        """x_{i-1} - 2 x_i + x_{i+1} at every node (N + 1, 3), the clamped ends' by reflection."""
+        d2 = np.empty((self.n + 1, 3))
+        d2[1:-1] = x[:-2] - 2.0 * x[1:-1] + x[2:]
+        d2[0] = self.refl_a @ (x[1] - x[0])
+        d2[-1] = self.refl_b @ (x[-2] - x[-1])
+        return d2
+
+    def _walls(
+        self, x: FloatArray, seg: FloatArray, seg_len: FloatArray, r_wall: FloatArray
+    ) -> list[tuple[int, int, FloatArray, FloatArray]]:
+        """The wall points' residuals (into ``r_wall``) and the pulled ones' node blocks.
+
+        Each wall point holds the nearest point of the rod's curve: on segment
+        i, at u in [0, 1], the cubic with the nodes' second differences D as
+        its moments (a cubic spline's form, second differences for the
+        spline's moments: exact for cubics, continuous, its tangent's jump at a
+        node a fourth difference),
+
+            q(u) = (1 - u) x_i + u x_{i+1} + a(u) D_i + b(u) D_{i+1},
+            a = -u (1 - u) (2 - u) / 6,  b = -u (1 - u) (1 + u) / 6,
+
+        D at the clamped ends by reflection, as the bending's. Found by Newton
+        from the polyline's nearest point; a wall point whose polyline distance
+        plus the curve's largest bulge there is within the play (less the
+        softplus's reach) is skipped: its residual is zero either way. Cost:
+        one polyline search (all wall points at once) and a few Newton steps
+        in Python floats for the wall points near the rod's surface.
+
+        A pulled wall point's entry: its residual block j, its first free node
+        k0 and, for the m consecutive free nodes k0.. that q moves, d r / d x_k
+        (m, 3, 3) and the rows of its part of the node matrix (m, 2, 3).
+        """
+        p = self.p
+        play, sm, w = p.wall_play_mm, p.wall_smoothing_mm, self.w_wall
+        floor = play - WALL_SMOOTHING_FLOOR * sm if sm > 0.0 else play
+        n = self.n
+        d2 = self._second_differences(x)
+        d2n = np.sqrt(np.einsum("ij,ij->i", d2, d2))
+        # Only the segments near the rod's end can be nearest to a wall point: those within
+        # the walls' farthest distance from the end clamp, and two more (the rod is far
+        # stiffer than to curl back within a few segments).
+        first = max(n - int(self.wall_reach_mm * n / float(seg_len.sum())) - 3, 0)
+        xs, ss = x[first:-1], seg[first:]
+        c = p.walls[:, None, :]
+        u = np.einsum("mij,ij->mi", c - xs, ss) / seg_len[first:] ** 2
+        u = np.minimum(np.maximum(u, 0.0), 1.0)
+        q = xs + u[..., None] * ss - c
+        dist2 = np.einsum("mij,mij->mi", q, q)
+        near = np.argmin(dist2, axis=1)
+        at = np.arange(near.size)
+        near_u = u[at, near].tolist()
+        near += first
+        reach = np.sqrt(dist2[at, near - first]) + _CURVE_BULGE * (d2n[near] + d2n[near + 1])
+        r_wall[:] = 0.0
+        out: list[tuple[int, int, FloatArray, FloatArray]] = []
+        cand = np.flatnonzero(reach > floor).tolist()
+        if not cand:
+            return out
+        xl, dl, cl, nl = x.tolist(), d2.tolist(), p.walls.tolist(), near.tolist()
+        for j in cand:
+            uj, i, qv, q1 = _curve_nearest(xl, dl, cl[j], nl[j], near_u[j])
+            de = math.sqrt(qv[0] * qv[0] + qv[1] * qv[1] + qv[2] * qv[2])
+            if de <= floor or de == 0.0:
+                continue
+            if sm > 0.0:
+                # A softplus of the distance beyond the play (as the skin).
+                tw = (de - play) / sm
+                h = sm * math.log1p(math.exp(tw)) if tw < 30.0 else de - play
+                dh = 0.5 * (1.0 + math.tanh(0.5 * tw))
+                ddh = dh * (1.0 - dh) / sm
+            else:
+                h, dh, ddh = de - play, 1.0, 0.0
+            e0, e1, e2 = qv[0] / de, qv[1] / de, qv[2] / de
+            f = w * h
+            r_wall[3 * j : 3 * j + 3] = (f * e0, f * e1, f * e2)
+            # d r / d q = w (h' e e^T + h / d (I - e e^T)).
+            g = h / de
+            ee = np.array([[e0 * e0, e0 * e1, e0 * e2], [e1 * e0, e1 * e1, e1 * e2],
+                           [e2 * e0, e2 * e1, e2 * e2]])
+            dr = (w * (dh - g)) * ee + (w * g) * _EYE3
+            # The node matrix's part, in place of dr^T dr: the energy's Hessian
+            # w^2 ((h'^2 + h h'') e e^T + h h' / d n n^T) in q, n normal to e and to the
+            # rod's tangent t. Gauss-Newton's (h / d)^2 across is far too small: moving
+            # the contact round the bore's axis stretches the distance by delta^2 / (2 d),
+            # a stiffness force / d; along the rod the contact point slides instead.
+            te = q1[0] * e0 + q1[1] * e1 + q1[2] * e2
+            t0, t1, t2 = q1[0] - te * e0, q1[1] - te * e1, q1[2] - te * e2
+            tn = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            wn, wa = w * math.sqrt(dh * dh + h * ddh), w * math.sqrt(h * dh / de) / tn
+            rows = np.array([
+                [wn * e0, wn * e1, wn * e2],
+                [wa * (e1 * t2 - e2 * t1), wa * (e2 * t0 - e0 * t2), wa * (e0 * t1 - e1 * t0)],
+            ])
+            k0, coef = self._curve_coefficients(i, uj)
+            out.append((self.n_loops + j, k0, dr @ coef, rows @ coef))
+        return out
+
+    def _curve_coefficients(self, i: int, u: float) -> tuple[int, FloatArray]:
+        """d q / d x_k (m, 3, 3) for the m consecutive free nodes k = k0.. that the walls'
+        curve moves at u on segment i (nodes i - 1 .. i + 2, the free ones among them)."""
+        n = self.n
+        a = -u * (1.0 - u) * (2.0 - u) / 6.0
+        b = -u * (1.0 - u) * (1.0 + u) / 6.0
+        if 2 <= i <= n - 3:  # all four nodes free, D_i and D_{i+1} inner second differences
+            w4 = np.array([a, 1.0 - u - 2.0 * a + b, u + a - 2.0 * b, b])
+            return i - 1, w4[:, None, None] * _EYE3
+        lo, hi = max(i - 1, 1), min(i + 2, n - 1)
+        coef = np.zeros((hi - lo + 1, 3, 3))
+
+        def add(k: int, m: FloatArray | float) -> None:
+            if lo <= k <= hi:
+                coef[k - lo] += m
+
+        add(i, (1.0 - u) * _EYE3)
+        add(i + 1, u * _EYE3)
+        for node, s in ((i, a), (i + 1, b)):
+            if node == 0:
+                add(1, s * self.refl_a)
+            elif node == n:
+                add(n - 1, s * self.refl_b)
+            else:
+                add(node - 1, s * _EYE3)
+                add(node, (-2.0 * s) * _EYE3)
+                add(node + 1, s * _EYE3)
+        return lo, coef
+
+    def curve_point(self, z: FloatArray, i: int, u: float) -> FloatArray:
+        """The walls' curve (`_walls`) at u on segment i, for state z (tests and studies)."""
+        x = self.nodes(z)
+        d2 = self._second_differences(x).tolist()
+        xl = x.tolist()
+        return np.array(_curve_at(xl[i], xl[i + 1], d2[i], d2[i + 1], u)[0])
 
     def _length_column(self, s: _State, length: float, out: FloatArray | None = None) -> FloatArray:
         """d r / d length (into ``out`` when given)."""
@@ -497,6 +718,9 @@ class _Rod:
             for node, wgt in ((i, 1.0 - u), (i + 1, u)):
                 if 1 <= node <= n - 1:
                     jm[r0 + 3 * j : r0 + 3 * j + 3, 3 * (node - 1) : 3 * node] += wgt * dr
+        for j, k0, g, _ in s.walls:
+            for node in range(k0, k0 + g.shape[0]):
+                jm[r0 + 3 * j : r0 + 3 * j + 3, 3 * (node - 1) : 3 * node] += g[node - k0]
         r0 += 3 * self.n_centres
         act = np.flatnonzero(s.depth > 0.0)
         jm[r0 + act[:, None], 3 * act[:, None] + cols] = s.w_c * s.dgrad[act]
@@ -530,6 +754,9 @@ class _Rod:
             if lo <= hi:
                 wgt = np.array([1.0 - u, u])[lo - i : hi - i + 1]
                 out[:, lo - 1 : hi] += wgt[:, None] * vl[:, None, :]
+        for j, k0, g, _ in s.walls:
+            vw = vs[:, r0 + 3 * j : r0 + 3 * j + 3]  # (k, 3)
+            out[:, k0 - 1 : k0 - 1 + g.shape[0]] += np.einsum("kr,mrc->kmc", vw, g)
         r0 += 3 * self.n_centres
         out += (s.w_c * vs[:, r0:])[:, :, None] * s.dgrad
         return out.reshape(v.shape[:-1] + (3 * (n - 1),))
@@ -537,10 +764,11 @@ class _Rod:
     def normal_equations(
         self, s: _State, length: float
     ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-        """J^T r, J_nodes^T J_nodes (banded upper storage (9, 3 (N - 1))), J_nodes^T J_l, J_l^T J_l.
+        """J^T r, J_nodes^T J_nodes (banded upper storage (kd + 1, 3 (N - 1)), kd 8, or 11
+        with wall points), J_nodes^T J_l, J_l^T J_l.
 
         Cost O(N), no dense matrix: bending is pentadiagonal in nodes, the
-        other rows touch one or two neighbouring nodes.
+        other rows touch one or two neighbouring nodes, a wall point up to four.
         """
         n = self.n
         nf = 3 * (n - 1)
@@ -568,10 +796,20 @@ class _Rod:
                 b0[lo - 1 : hi] += (wgt * wgt)[:, None, None] * m
                 if lo < hi:
                     b1[lo - 1] += (wgt[0] * wgt[1]) * m
+        bands = [b0, b1, b2]
+        if self.reach > 2:
+            bands.append(np.zeros((max(n - 4, 0), 3, 3)))
+        for _, k0, _, rows in s.walls:
+            m = rows.shape[0]
+            pairs = np.einsum("ari,brj->abij", rows, rows)  # (m, m, 3, 3): node a by node b
+            for off in range(m):
+                a = np.arange(m - off)
+                bands[off][k0 - 1 : k0 - 1 + m - off] += pairs[a, a + off]
         b0 += s.w_c**2 * (s.dgrad[:, :, None] * s.dgrad[:, None, :])
-        ab = np.zeros((9, nf))
-        target, pick = _band_index(n)
-        ab.ravel()[target] = np.concatenate([b0.ravel(), b1.ravel(), b2.ravel()])[pick]
+        kd = 3 * self.reach + 2
+        ab = np.zeros((kd + 1, nf))
+        target, pick = _band_index(n, self.reach)
+        ab.ravel()[target] = np.concatenate([band.ravel() for band in bands])[pick]
         return grad, ab, b, c
 
 
@@ -619,8 +857,9 @@ def solve_rod(
     it; at ``max_iterations`` the solution says ``converged=False``. Near a
     contact switch the steps crawl (the penalty's Hessian jumps): the
     tolerance bounds the node error there to about 0.02 mm (README.md).
-    Cost per iteration O(N): banded normal equations (bandwidth 8) bordered
-    by the length, two banded Cholesky solves; no dense matrix.
+    Cost per iteration O(N): banded normal equations (bandwidth 8; 11 with
+    wall points) bordered by the length, two banded Cholesky solves; no
+    dense matrix.
     """
     x0 = initial_nodes(problem, n_segments) if start_nodes is None else start_nodes
     length0 = arc_length(x0)
@@ -633,13 +872,13 @@ def solve_rod(
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 - the count is reported
         grad, ab, b, c = rod.normal_equations(state, float(z[-1]))
-        diag = np.maximum(ab[8], 1e-9)
+        diag = np.maximum(ab[-1], 1e-9)
         rhs = np.empty((b.size, 2), order="F")
         rhs[:, 0], rhs[:, 1] = grad[:-1], b
         step = np.empty_like(z)
         while True:
             damped = np.array(ab, order="F")
-            damped[8] += lam * diag
+            damped[-1] += lam * diag
             y = _solve_banded_spd(damped, rhs)
             by = b @ y
             dl = -(grad[-1] - by[0]) / (c * (1.0 + lam) - by[1])

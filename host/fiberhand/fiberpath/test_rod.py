@@ -9,6 +9,7 @@ import pytest
 
 from fiberhand.fiberpath.bend import circumradius_mm
 from fiberhand.fiberpath.rod import (
+    BORE_WALL_SMOOTHING_MM,
     RodProblem,
     Skin,
     _Rod,
@@ -95,9 +96,12 @@ def test_normal_equations_and_gradient_are_exact() -> None:
     jm = rod.jacobian(s, z[-1])
     grad, ab, b, c = rod.normal_equations(s, z[-1])
     a = jm[:, :-1].T @ jm[:, :-1]
+    kd = ab.shape[0] - 1
     for j in range(a.shape[0]):
-        for i in range(max(0, j - 8), j + 1):
-            assert abs(ab[8 + i - j, j] - a[i, j]) < 1e-9 * np.abs(a).max()
+        for i in range(max(0, j - kd), j + 1):
+            assert abs(ab[kd + i - j, j] - a[i, j]) < 1e-9 * np.abs(a).max()
+    assert np.abs(a - a.T).max() < 1e-12 * np.abs(a).max()
+    assert np.count_nonzero(np.abs(np.triu(a, kd + 1)) > 0.0) == 0  # nothing outside the band
     assert np.allclose(b, jm[:, :-1].T @ jm[:, -1]) and np.isclose(c, jm[:, -1] @ jm[:, -1])
     assert np.allclose(grad, jm.T @ s.r)
 
@@ -147,6 +151,18 @@ def test_rod_without_sideways_load_stays_on_the_bore_axis() -> None:
     assert abs(s.length_mm - 52.0) < 1e-6
 
 
+def test_fast_solve_agrees_with_lbfgs_in_the_bore() -> None:
+    """Resting on the mouth's edge, offset in y and z (the walls' smooth curve and softplus):
+    the same minimum as L-BFGS-B on the same energy (measured: nodes within 5e-6 mm)."""
+    p = RodProblem(np.array([-40.0, 2.0, 2.2]), X, 12.0 * X, X,
+                   walls=np.outer(np.arange(0.0, 12.0, 1.0), X))
+    s = solve_rod(p, 20, tol_mm=1e-7, tol_energy=0.0)
+    ref = solve_rod_reference(p, 20)
+    assert s.converged
+    assert abs(ref.energy_n_mm - s.energy_n_mm) < 1e-6 * s.energy_n_mm
+    assert np.abs(ref.nodes - s.nodes).max() < 0.001
+
+
 def test_rod_forced_sideways_tilts_in_the_bore_as_beam_theory_says() -> None:
     """A clamp 3 mm sideways 40 mm outside the mouth: without the wall the rod would cross
     the mouth 0.41 mm off the axis; with it, it rests on the mouth's edge (0.3 mm, the play)
@@ -179,8 +195,66 @@ def test_rod_forced_sideways_tilts_in_the_bore_as_beam_theory_says() -> None:
     assert abs(0.5 * (before + after) - abs(y2)) < 0.1 * abs(y2)
 
 
-@pytest.mark.parametrize("smoothing", [0.0, 0.01])
-def test_normal_equations_are_exact_with_the_bore_wall_in_contact(smoothing: float) -> None:
+def unbanded(ab: np.ndarray) -> np.ndarray:
+    """The symmetric matrix of banded upper storage ab[kd + i - j, j] = A[i, j]."""
+    kd, n = ab.shape[0] - 1, ab.shape[1]
+    a = np.zeros((n, n))
+    for j in range(n):
+        for i in range(max(0, j - kd), j + 1):
+            a[i, j] = a[j, i] = ab[kd + i - j, j]
+    return a
+
+
+def wall_hessians(p: RodProblem, n: int, z: np.ndarray) -> tuple[np.ndarray, ...]:
+    """At z: the wall rows' part of the node matrix (the node matrix less the other rows'
+    J^T J), the wall energy's Hessian (finite differences of its exact gradient) and the
+    wall rows' Gauss-Newton J^T J."""
+    rod = _Rod(p, n, float(z[-1]))
+    st = rod.evaluate(z)
+    jm = rod.jacobian(st, z[-1])
+    ab = rod.normal_equations(st, z[-1])[1]
+    m = p.loops.shape[0]
+    rows = np.arange(3 * (n + 1) + n + 3 * m, 3 * (n + 1) + n + 3 * (m + p.walls.shape[0]))
+    other = np.setdiff1d(np.arange(jm.shape[0]), rows)
+    model = unbanded(ab) - jm[other, :-1].T @ jm[other, :-1]
+
+    def wall_grad(zz: np.ndarray) -> np.ndarray:
+        s = rod.evaluate(zz)
+        return rod.jacobian(s, zz[-1])[rows, :-1].T @ s.r[rows]
+
+    h = 1e-7
+    hess = np.array([(wall_grad(z + e) - wall_grad(z - e)) / (2 * h)
+                     for e in np.eye(z.size)[:-1] * h])
+    jw = jm[rows, :-1]
+    return model, 0.5 * (hess + hess.T), jw.T @ jw
+
+
+def test_the_wall_contact_stiffens_round_the_bore_as_its_energy_says() -> None:
+    """A rod resting on the mouth's edge (its clamp offset sideways in y and z): the node
+    matrix's wall part is the wall energy's Hessian (finite differences of the exact
+    gradient) along the contact's normal and round the bore's axis, where the contact force
+    over the distance to the axis stiffens it; Gauss-Newton's J^T J misses the latter by
+    four orders of magnitude (what made Levenberg-Marquardt crawl in the ROM's fist)."""
+    p = RodProblem(np.array([-40.0, 2.0, 2.2]), X, 12.0 * X, X,
+                   walls=np.outer(np.arange(0.0, 12.0, 1.0), X), wall_smoothing_mm=0.0)
+    n = 20
+    s = solve_rod(p, n, tol_mm=1e-9, tol_energy=0.0)
+    z = np.concatenate([s.nodes[1:-1].ravel(), [s.length_mm]])
+    model, hess, gauss_newton = wall_hessians(p, n, z)
+    w, v = np.linalg.eigh(hess)
+    normal, hoop = v[:, -1], v[:, -2]
+    assert normal @ model @ normal == pytest.approx(w[-1], rel=1e-4)
+    assert hoop @ model @ hoop == pytest.approx(w[-2], rel=0.01)
+    assert hoop @ gauss_newton @ hoop < 1e-3 * w[-2]
+    # Left out: the contact sliding along the tilting rod (measured a fifth of the hoop's).
+    assert np.abs(model - hess).max() < 0.25 * w[-2]
+
+
+@pytest.mark.parametrize("smoothing", [0.0, BORE_WALL_SMOOTHING_MM])
+def test_normal_equations_with_the_bore_wall_in_contact(smoothing: float) -> None:
+    """Pressed into the wall (every node moved sideways): J^T r, J_l exact against the dense
+    Jacobian and finite differences; the node matrix banded (a wall contact couples four
+    nodes), positive semi-definite, and close to the exact Hessian in its wall rows."""
     p = dataclasses.replace(bore_problem(3.0), wall_smoothing_mm=smoothing)
     n = 20
     s0 = solve_rod(p, n)
@@ -189,15 +263,18 @@ def test_normal_equations_are_exact_with_the_bore_wall_in_contact(smoothing: flo
     z[:-1] += np.random.default_rng(2).normal(0, 0.05, z.size - 1)
     z[1:-1:3] += 0.1  # every node sideways: into the wall at the mouth
     st = rod.evaluate(z)
-    assert len(st.loops) > 0  # some wall points pulled
+    assert len(st.walls) > 1  # some wall points pulled
     jm = rod.jacobian(st, z[-1])
     grad, ab, b, c = rod.normal_equations(st, z[-1])
-    a = jm[:, :-1].T @ jm[:, :-1]
-    for j in range(a.shape[0]):
-        for i in range(max(0, j - 8), j + 1):
-            assert abs(ab[8 + i - j, j] - a[i, j]) < 1e-9 * np.abs(a).max()
+    assert ab.shape[0] == 12  # bandwidth 11
+    assert np.abs(np.tril(jm[:, :-1].T @ jm[:, :-1], -12)).max() == 0.0
+    assert np.linalg.eigvalsh(unbanded(ab)).min() > -1e-9 * np.abs(ab).max()
     assert np.allclose(b, jm[:, :-1].T @ jm[:, -1]) and np.isclose(c, jm[:, -1] @ jm[:, -1])
     assert np.allclose(grad, jm.T @ st.r)
+    model, hess, gauss_newton = wall_hessians(p, n, z)
+    scale = np.abs(hess).max()
+    assert np.abs(model - hess).max() < 0.03 * scale  # measured 1.1 %
+    assert np.abs(gauss_newton - hess).max() > 0.05 * scale  # measured 6 %
 
     def energy(zz: np.ndarray) -> float:
         r = rod.evaluate(zz).r

@@ -226,10 +226,11 @@ def test_rod_tilts_in_the_bore_without_a_curvature_jump_at_the_entrance(flexion:
         tunnel = glove.tunnel(digit)
         tun = _tunnel_path(tunnel)
         route = route_fiber_rod(pose, digit, tunnel, glove.fiber, bore_mm=BORE_LENGTH_MM)
-        assert route.converged and route.rod_nodes_mm is not None
+        assert route.converged
         bore = tun.bore(BORE_LENGTH_MM)
-        x = route.rod_nodes_mm
-        fine = np.vstack([np.linspace(a, b, 50) for a, b in zip(x[:-1], x[1:], strict=True)])
+        # The fiber as routed (1 mm samples: chords within 5 um of the curve here).
+        x = route.points_mm
+        fine = np.vstack([np.linspace(a, b, 20) for a, b in zip(x[:-1], x[1:], strict=True)])
         off = np.linalg.norm(bore.centre[:, None] - fine[None], axis=2).min(axis=1)
         assert off.max() < BORE_PLAY_MM + 0.01, digit
         assert entrance_jump(route, tun.entrance) < 0.01, digit  # 10 1/m
