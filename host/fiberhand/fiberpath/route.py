@@ -83,8 +83,9 @@ METACARPAL_SKIN_MM = 40.0
 #: tunnel, its nodes in between held within the bore's play (`rod.BORE_PLAY_MM`)
 #: of the centerline by the wall: README.md, "The bore" (12 mm: the chord over
 #: which the 0.6 mm diametral play absorbs the tunnels' largest curvature,
-#: 1/32 mm). Not the default yet: over the ROM protocol's fist the solves stall
-#: (README.md); the default 0 clamps at the entrance, the route as before.
+#: 1/32 mm). Robust over the ROM protocol (README.md, "The bore") but not the default
+#: yet (the data files built from the route are not regenerated for it); the default
+#: 0 clamps at the entrance, the route as before.
 BORE_LENGTH_MM = 12.0
 #: Spacing of the bore's wall points along the centerline (mm): finer than the
 #: rod's segments, so the polyline cannot pass between two of them.
@@ -160,7 +161,7 @@ def route_fiber_rod(
     nodes keep within the bore's play of the centerline (the wall points,
     `rod.RodProblem.walls`), so the tube tilts at the mouth instead of
     leaving it along the tunnel (default 0: clamped at the entrance; the bore
-    model, :data:`BORE_LENGTH_MM`, is not yet robust over the ROM protocol).
+    model, :data:`BORE_LENGTH_MM`, costs about 1.6x as much: README.md).
     Past the rod's end the fiber follows the tunnel's interpolant. Cost: one
     rod solve (about 45 free nodes, O(nodes) work per Levenberg-Marquardt
     iteration) and the resampling;

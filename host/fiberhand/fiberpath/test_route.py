@@ -21,6 +21,7 @@ from fiberhand.handmodel import (
     DIGITS,
     LOCATOR_INDEX,
     LOWER_LIMITS,
+    PARAMETER_INDEX,
     UPPER_LIMITS,
     forward,
     neutral_pose,
@@ -237,3 +238,44 @@ def test_rod_tilts_in_the_bore_without_a_curvature_jump_at_the_entrance(flexion:
         if digit == "middle" and flexion == 0.0:
             rigid = route_fiber_rod(pose, digit, tunnel, glove.fiber, bore_mm=0.0)
             assert entrance_jump(rigid, tun.entrance) > 0.03
+
+
+def fist_theta(fraction: float) -> np.ndarray:
+    """``fraction`` of the ROM protocol's full fist (`simulator.rom.FIST`: thumb CMC flexion,
+    abduction, MCP, IP 35/25/40/35 deg; fingers MCP 85, PIP 100, DIP 60 deg)."""
+    angles = {"thumb_cmc_flex": 35.0, "thumb_cmc_abd": 25.0, "thumb_mcp": 40.0, "thumb_ip": 35.0}
+    for f in DIGITS[1:]:
+        angles |= {f"{f}_mcp_flex": 85.0, f"{f}_pip": 100.0, f"{f}_dip": 60.0}
+    theta = np.zeros(len(UPPER_LIMITS))
+    for name, deg in angles.items():
+        theta[PARAMETER_INDEX[name]] = fraction * np.radians(deg)
+    return theta
+
+
+def test_bore_solves_converge_warm_and_cold_in_the_rom_fist() -> None:
+    """Closing into the ROM protocol's full fist, where the rod rides the curved bore's wall
+    over several wall points: every digit's bore solve converges warm from the previous pose
+    and cold, the two agree within 0.5 mm, and the rod keeps within the play. (With the wall
+    holding the node polyline instead of the rod's smooth curve, the ring's cold solves here
+    stalled at the 100-iteration bound: README.md, "The bore".)"""
+    glove = load_glove()
+    p = glove.hub.placement
+    shape = scale_hand(p.reference_hand_length_mm, p.reference_hand_breadth_mm)
+    prev: dict[str, FiberRoute | None] = {d: None for d in DIGITS}
+    worst = 0.0
+    for fraction in (0.85, 0.9, 0.95, 1.0):
+        pose = forward(shape, root_for_placement(p, fist_theta(fraction)))
+        for digit in DIGITS:
+            tunnel = glove.tunnel(digit)
+            warm = route_fiber_rod(pose, digit, tunnel, glove.fiber, prev[digit],
+                                   bore_mm=BORE_LENGTH_MM)
+            cold = route_fiber_rod(pose, digit, tunnel, glove.fiber, bore_mm=BORE_LENGTH_MM)
+            assert warm.converged and cold.converged, (digit, fraction)
+            worst = max(worst, float(np.linalg.norm(warm.points_mm - cold.points_mm, axis=1).max()))
+            x = cold.points_mm
+            fine = np.vstack([np.linspace(a, b, 20) for a, b in zip(x[:-1], x[1:], strict=True)])
+            centre = _tunnel_path(tunnel).bore(BORE_LENGTH_MM).centre
+            off = np.linalg.norm(centre[:, None] - fine[None], axis=2).min(axis=1)
+            assert off.max() < BORE_PLAY_MM + 0.01, (digit, fraction)
+            prev[digit] = warm
+    assert worst < 0.5, worst
