@@ -76,6 +76,39 @@ bool rotation_ok(const Unit (&r)[3][3]) {
 
 }  // namespace
 
+const char* to_string(RecordIntegrity s) {
+  switch (s) {
+    case RecordIntegrity::kVerified: return "digest verified";
+    case RecordIntegrity::kNoDigest: return "calibration record has no digest";
+    case RecordIntegrity::kMismatch: return "record digest does not match its bytes";
+  }
+  return "unknown";
+}
+
+RecordIntegrity record_trailer(const uint8_t* record, size_t n) {
+  if (n < kRecordTrailerBytes || record[n - kRecordTrailerBytes] != kRecordTrailerTag ||
+      record[n - kRecordTrailerBytes + 1] != kRecordTrailerLength) {
+    return RecordIntegrity::kNoDigest;
+  }
+  uint8_t digest[kDigestBytes];
+  Sha256 h;
+  h.update(record, n - kRecordTrailerBytes);
+  h.finish(digest);
+  return equal_constant_time(digest, record + (n - kDigestBytes), kDigestBytes)
+             ? RecordIntegrity::kVerified
+             : RecordIntegrity::kMismatch;
+}
+
+void make_record_trailer(const uint8_t* body, size_t n, uint8_t (&out)[kRecordTrailerBytes]) {
+  out[0] = kRecordTrailerTag;
+  out[1] = kRecordTrailerLength;
+  uint8_t digest[kDigestBytes];
+  Sha256 h;
+  h.update(body, n);
+  h.finish(digest);
+  for (size_t i = 0; i < kDigestBytes; ++i) out[2 + i] = digest[i];
+}
+
 const char* to_string(CalibrationStatus s) {
   switch (s) {
     case CalibrationStatus::kOk: return "ok";
@@ -88,13 +121,22 @@ const char* to_string(CalibrationStatus s) {
     case CalibrationStatus::kBadShape: return "hand shape is invalid";
     case CalibrationStatus::kTableTooLarge:
       return "a tunnel table is beyond what the device registers (x4, 512 points)";
+    case CalibrationStatus::kNoDigest: return to_string(RecordIntegrity::kNoDigest);
+    case CalibrationStatus::kDigestMismatch: return to_string(RecordIntegrity::kMismatch);
   }
   return "unknown";
 }
 
 CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
                                     const uint8_t (&glove_id)[kGloveIdBytes], Calibration* out,
-                                    TableStatus* table_status) {
+                                    TableStatus* table_status, DigestRule rule) {
+  // Integrity before anything else: a corrupted record says so, whatever else
+  // its damage would trip.
+  const RecordIntegrity trailer = record_trailer(record, n);
+  if (rule == DigestRule::kRequired && trailer != RecordIntegrity::kVerified) {
+    return trailer == RecordIntegrity::kMismatch ? CalibrationStatus::kDigestMismatch
+                                                 : CalibrationStatus::kNoDigest;
+  }
   TablesContext ctx{out, {}, {}, 0, false, TableStatus::kOk};
   TableContext alignment;
   fiberhand_v1_CalibrationRecord msg = fiberhand_v1_CalibrationRecord_init_zero;
@@ -104,8 +146,20 @@ CalibrationStatus parse_calibration(const uint8_t* record, size_t n,
   msg.alignment.arg = &alignment;
   pb_istream_t in = pb_istream_from_buffer(record, n);
   if (!pb_decode(&in, fiberhand_v1_CalibrationRecord_fields, &msg)) {
-    return CalibrationStatus::kMalformed;
+    return trailer == RecordIntegrity::kMismatch ? CalibrationStatus::kDigestMismatch
+                                                 : CalibrationStatus::kMalformed;
   }
+  // The trailer is the record's digest only if the decoder took it as field 15
+  // (its last occurrence wins, and the trailer is the last bytes); a record
+  // whose field 15 is elsewhere, or whose last bytes only look like a trailer
+  // inside another field, is one without its own digest.
+  const bool sealed = trailer == RecordIntegrity::kVerified &&
+                      msg.record_sha256.size == kDigestBytes &&
+                      equal_constant_time(msg.record_sha256.bytes, record + (n - kDigestBytes),
+                                          kDigestBytes);
+  if (!sealed && msg.record_sha256.size != 0) return CalibrationStatus::kDigestMismatch;
+  if (!sealed && rule == DigestRule::kRequired) return CalibrationStatus::kNoDigest;
+  out->integrity = sealed ? RecordIntegrity::kVerified : RecordIntegrity::kNoDigest;
   if (msg.schema > kStoreSchema) return CalibrationStatus::kNewerSchema;
   // nanopb stores the wire's integer in the enum field as it is; read its
   // bytes, since loading an out-of-range enum is undefined behaviour.

@@ -94,6 +94,13 @@ static_assert(static_cast<int>(EventKind::kBoot) == fiberhand_v1_EventKind_EVENT
                       fiberhand_v1_EventKind_EVENT_UNLOCK_FAILED &&
                   static_cast<int>(EventKind::kReset) == fiberhand_v1_EventKind_EVENT_RESET,
               "EventKind is the proto's");
+static_assert(static_cast<int>(RecordIntegrity::kVerified) ==
+                  fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_VERIFIED &&
+              static_cast<int>(RecordIntegrity::kNoDigest) ==
+                  fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_NO_DIGEST &&
+              static_cast<int>(RecordIntegrity::kMismatch) ==
+                  fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_MISMATCH,
+              "RecordIntegrity is the proto's CalibrationIntegrity");
 static_assert(kLogPage == sizeof(fiberhand_v1_EventLog{}.events) / sizeof(fiberhand_v1_DeviceEvent),
               "a page is what EventLog holds");
 static_assert(kLogDigestBytes == sizeof(fiberhand_v1_DeviceEvent{}.calibration_sha256_prefix.bytes),
@@ -155,6 +162,7 @@ bool Device::load_active() {
   drop_pipeline();
   calibration_state_ = CalibrationState::kEmpty;
   active_sha256_valid_ = false;
+  active_integrity_ = RecordIntegrity{};
   active_n_ = 0;
   unusable_reason_ = EventReason::kNone;
   unusable_status_ = 0;
@@ -171,8 +179,11 @@ bool Device::load_active() {
   sha256(active_, active_n_, active_sha256_);
   active_sha256_valid_ = true;
   TableStatus ts = TableStatus::kOk;
-  const CalibrationStatus cs =
-      parse_calibration(active_, active_n_, identity_.glove_id, &calibration_, &ts);
+  // A record stored before the digest existed still loads (DeviceInfo says so);
+  // one whose digest is there must match it.
+  const CalibrationStatus cs = parse_calibration(active_, active_n_, identity_.glove_id,
+                                                 &calibration_, &ts, DigestRule::kOptional);
+  if (cs == CalibrationStatus::kDigestMismatch) active_integrity_ = RecordIntegrity::kMismatch;
   if (cs != CalibrationStatus::kOk) {
     // A record this firmware refuses, e.g. one an older firmware accepted.
     unusable_reason_ = cs == CalibrationStatus::kBadTable ? EventReason::kTable
@@ -181,6 +192,7 @@ bool Device::load_active() {
                                                          : static_cast<uint8_t>(cs);
     return false;
   }
+  active_integrity_ = calibration_.integrity;
   make_ik_model(calibration_.shape, calibration_.placement, &model_);
   pipeline_ = new (pipeline_storage_) Pipeline(calibration_.tables, model_);  // no heap
   calibration_state_ = CalibrationState::kLoaded;
@@ -206,6 +218,8 @@ StoreStatus Device::boot() {
   e.code = static_cast<uint8_t>(calibration_state_);
   e.reason = static_cast<uint8_t>(unusable_reason_);
   e.status = unusable_status_;
+  // A loaded record's event notes whether it carried its digest.
+  if (calibration_state_ == CalibrationState::kLoaded) e.status = static_cast<uint8_t>(active_integrity_);
   if (calibration_state_ != CalibrationState::kEmpty) {
     e.a = store_.sequence();
     e.b = static_cast<uint32_t>(active_n_);
@@ -346,6 +360,7 @@ void Device::info(fiberhand_v1_Reply* r) const {
     info.calibration_sequence = store_.sequence();
     info.calibration_bytes = static_cast<uint32_t>(active_n_);
   }
+  info.calibration_integrity = static_cast<fiberhand_v1_CalibrationIntegrity>(active_integrity_);
   if (active_sha256_valid_) {
     info.calibration_sha256.size = kDigestBytes;
     for (size_t i = 0; i < kDigestBytes; ++i) info.calibration_sha256.bytes[i] = active_sha256_[i];
@@ -422,8 +437,14 @@ void Device::render(const LogRecord& e, fiberhand_v1_DeviceEvent* out) const {
         join_string(out->message, sizeof out->message, "stored calibration unusable: ",
                     reason_text(reason, e.status));
         words = nullptr;
+      } else if (state == CalibrationState::kLoaded) {
+        // An older firmware's boot events leave the status 0.
+        const auto integrity = static_cast<RecordIntegrity>(e.status);
+        words = integrity == RecordIntegrity::kNoDigest   ? "calibration loaded (no digest)"
+                : integrity == RecordIntegrity::kVerified ? "calibration loaded (digest verified)"
+                                                          : "calibration loaded";
       } else {
-        words = state == CalibrationState::kLoaded ? "calibration loaded" : "no calibration stored";
+        words = "no calibration stored";
       }
       break;
     }
@@ -557,12 +578,17 @@ void Device::commit(fiberhand_v1_Reply* r) {
     return;
   }
   TableStatus ts = TableStatus::kOk;
+  // The record's own digest first (DigestRule::kRequired): a record corrupted
+  // after the host sealed it, or never sealed, is refused before its fields.
   const CalibrationStatus cs =
       parse_calibration(staging_, staging_total_, identity_.glove_id, &check_, &ts);
   if (cs != CalibrationStatus::kOk) {
     const bool table = cs == CalibrationStatus::kBadTable;
+    const bool integrity =
+        cs == CalibrationStatus::kNoDigest || cs == CalibrationStatus::kDigestMismatch;
     refuse_write(r, cs == CalibrationStatus::kForeignGlove ? fiberhand_v1_ErrorCode_ERROR_FOREIGN_GLOVE
-                                                          : fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID,
+                    : integrity ? fiberhand_v1_ErrorCode_ERROR_INTEGRITY
+                                : fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID,
                  table ? EventReason::kTable : EventReason::kCalibration,
                  table ? static_cast<uint8_t>(ts) : static_cast<uint8_t>(cs),
                  static_cast<uint32_t>(staging_total_), true);

@@ -3,7 +3,8 @@
 // owns the calibration store, a RAM copy of the active calibration record
 // (which the tunnel tables point into) and the pipeline built from it.
 // Calibration writes are staged in RAM chunk by chunk, checked whole (size,
-// CRC, parse_calibration with this device's glove id, and the factory lock)
+// CRC, the record's own digest, parse_calibration with this device's glove
+// id, and the factory lock)
 // and only then written to the store (inactive slot, read-back, commit marker
 // last), so a bad or interrupted write never replaces the active calibration.
 // A repeated command (same id, same bytes: a host's retry) is answered from
@@ -173,6 +174,8 @@ class Device {
   CalibrationState calibration_state_ = CalibrationState::kEmpty;
   uint8_t active_sha256_[kDigestBytes];
   bool active_sha256_valid_ = false;
+  // What its own digest says (0: no record read; kMismatch: unusable for it).
+  RecordIntegrity active_integrity_{};
   EventReason unusable_reason_ = EventReason::kNone;
   uint8_t unusable_status_ = 0;
   Calibration calibration_;

@@ -12,6 +12,7 @@
 
 #include "device/device.hpp"
 #include "tests/golden_io.hpp"
+#include "tests/sealed_record.hpp"
 #include "tests/test_identity.hpp"
 
 namespace fh::fuzz {
@@ -32,14 +33,15 @@ inline DeviceIdentity fuzz_identity() {
   return test::golden_glove_identity("FH-MCU rev A", "fuzz", kFuzzSecret, fuzz_random);
 }
 
-// golden/calibration.bin ("FHGC", version, count, u32 size, the record).
+// golden/calibration.bin ("FHGC", version, count, u32 size, the record),
+// sealed with its digest as the host writes records (the golden predates it).
 inline std::vector<uint8_t> golden_calibration_record(const std::string& golden_dir) {
   const std::vector<uint8_t> blob = test::read_file(golden_dir + "/calibration.bin");
   if (blob.size() < 12) return {};
   const uint8_t* p = blob.data() + 8;
   const uint32_t n = test::get<uint32_t>(p);
   if (n > blob.size() - 12) return {};
-  return std::vector<uint8_t>(p, p + n);
+  return test::sealed(std::vector<uint8_t>(p, p + n));
 }
 
 inline void append_command(std::vector<uint8_t>* input, const std::vector<uint8_t>& command) {

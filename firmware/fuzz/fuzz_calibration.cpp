@@ -8,11 +8,18 @@
 // range), inside the record and apart from each other; every point and
 // curvature entry is read once, and another glove's id is refused.
 //
-// The first input byte picks the mode: even, the rest is the record as is;
-// odd, every "FHTT" table in it first gets its CRC recomputed (zlib), so
-// mutations inside a table reach the checks behind its CRC.
+// The first input byte picks the mode: bit 0, every "FHTT" table in the rest
+// first gets its CRC recomputed (zlib), so mutations inside a table reach the
+// checks behind its CRC; bit 1, a record that ends like one with its digest
+// (0x7A 0x20 and 32 bytes) gets that digest recomputed (mbedtls, after the
+// CRCs), so mutations reach the decoder behind the digest; bit 2, the parse
+// is DigestRule::kOptional (the store's record at boot) instead of a write's
+// kRequired. On kOk the integrity is checked too: kVerified only when the
+// record ends with the SHA-256 of the bytes before its last 34 and the
+// decoder's field 15 holds it; kOptional's kNoDigest only without field 15.
 #include <zlib.h>
 
+#include <mbedtls/sha256.h>
 #include <pb_decode.h>
 
 #include <cstddef>
@@ -47,6 +54,39 @@ void fix_table_crcs(std::vector<uint8_t>* rec) {
   }
 }
 
+void reseal(std::vector<uint8_t>* rec) {
+  std::vector<uint8_t>& r = *rec;
+  const size_t n = r.size();
+  if (n < fh::kRecordTrailerBytes || r[n - 34] != 0x7A || r[n - 33] != 0x20) return;
+  unsigned char digest[32];
+  mbedtls_sha256_context ctx;
+  mbedtls_sha256_init(&ctx);
+  mbedtls_sha256_starts_ret(&ctx, 0);
+  mbedtls_sha256_update_ret(&ctx, r.data(), n - 34);
+  mbedtls_sha256_finish_ret(&ctx, digest);
+  mbedtls_sha256_free(&ctx);
+  std::memcpy(&r[n - 32], digest, sizeof digest);
+}
+
+void check_integrity(const fh::Calibration& c, const fiberhand_v1_CalibrationRecord& msg,
+                     const uint8_t* rec, size_t n, fh::DigestRule rule) {
+  if (c.integrity == fh::RecordIntegrity::kVerified) {
+    FH_FUZZ_CHECK(n >= 34 && rec[n - 34] == 0x7A && rec[n - 33] == 0x20);
+    unsigned char digest[32];
+    mbedtls_sha256_context ctx;
+    mbedtls_sha256_init(&ctx);
+    mbedtls_sha256_starts_ret(&ctx, 0);
+    mbedtls_sha256_update_ret(&ctx, rec, n - 34);
+    mbedtls_sha256_finish_ret(&ctx, digest);
+    mbedtls_sha256_free(&ctx);
+    FH_FUZZ_CHECK(std::memcmp(digest, rec + n - 32, 32) == 0);
+    FH_FUZZ_CHECK(msg.record_sha256.size == 32 && std::memcmp(msg.record_sha256.bytes, digest, 32) == 0);
+  } else {
+    FH_FUZZ_CHECK(c.integrity == fh::RecordIntegrity::kNoDigest);
+    FH_FUZZ_CHECK(rule == fh::DigestRule::kOptional && msg.record_sha256.size == 0);
+  }
+}
+
 void check_table(const fh::TunnelTableView& t, int digit, const uint8_t* rec, size_t n) {
   FH_FUZZ_CHECK(t.digit == digit);
   FH_FUZZ_CHECK(t.n_points >= 3 && t.n_points <= fh::kMaxTemplatePoints);
@@ -67,7 +107,7 @@ void check_table(const fh::TunnelTableView& t, int digit, const uint8_t* rec, si
   (void)sink;
 }
 
-void check_ok(const fh::Calibration& c, const uint8_t* rec, size_t n) {
+void check_ok(const fh::Calibration& c, const uint8_t* rec, size_t n, fh::DigestRule rule) {
   static fiberhand_v1_CalibrationRecord msg;
   msg = fiberhand_v1_CalibrationRecord{};  // callbacks unset: nanopb skips those fields
   pb_istream_t in = pb_istream_from_buffer(rec, n);
@@ -87,6 +127,7 @@ void check_ok(const fh::Calibration& c, const uint8_t* rec, size_t n) {
   FH_FUZZ_CHECK(c.hand_length_q16 == msg.hand_length_q16);
   FH_FUZZ_CHECK(c.hand_breadth_q16 == msg.hand_breadth_q16);
   FH_FUZZ_CHECK(c.left == (msg.handedness == fiberhand_v1_Handedness_HANDEDNESS_LEFT));
+  check_integrity(c, msg, rec, n, rule);
   for (int d = 0; d < fh::kDigits; ++d) check_table(c.tables[d], d, rec, n);
   for (int a = 0; a < fh::kDigits; ++a) {
     for (int b = a + 1; b < fh::kDigits; ++b) {
@@ -104,18 +145,22 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t n) {
   if (n == 0) return 0;
   std::vector<uint8_t> rec(data + 1, data + n);
   if ((data[0] & 1U) != 0) fix_table_crcs(&rec);
+  if ((data[0] & 2U) != 0) reseal(&rec);
+  const fh::DigestRule rule =
+      (data[0] & 4U) != 0 ? fh::DigestRule::kOptional : fh::DigestRule::kRequired;
   static fh::Calibration cal;
   cal = fh::Calibration{};
   fh::TableStatus ts = fh::TableStatus::kOk;
-  const fh::CalibrationStatus s = fh::parse_calibration(rec.data(), rec.size(), kGlove, &cal, &ts);
+  const fh::CalibrationStatus s =
+      fh::parse_calibration(rec.data(), rec.size(), kGlove, &cal, &ts, rule);
   FH_FUZZ_CHECK((s == fh::CalibrationStatus::kBadTable) == (ts != fh::TableStatus::kOk));
   if (s != fh::CalibrationStatus::kOk) return 0;
-  check_ok(cal, rec.data(), rec.size());
+  check_ok(cal, rec.data(), rec.size(), rule);
   uint8_t other[fh::kGloveIdBytes];
   std::memcpy(other, kGlove, sizeof other);
   other[fh::kGloveIdBytes - 1] ^= 0x01;
   static fh::Calibration again;
-  FH_FUZZ_CHECK(fh::parse_calibration(rec.data(), rec.size(), other, &again, &ts) ==
+  FH_FUZZ_CHECK(fh::parse_calibration(rec.data(), rec.size(), other, &again, &ts, rule) ==
                 fh::CalibrationStatus::kForeignGlove);
   return 0;
 }

@@ -70,13 +70,18 @@ void frame_seeds(const std::string& golden, const std::string& dir) {
   write_seed(dir, "stream-all", all);
 }
 
-// calibration.bin's record, as is and with table CRCs recomputed.
+// calibration.bin's record (sealed) in every mode of fuzz_calibration (table
+// CRCs and digest recomputed or not, a write's rule or the store's), and as
+// the golden holds it, without its digest, under the store's rule.
 void calibration_seeds(const Bytes& record, const std::string& dir) {
-  for (const uint8_t mode : {uint8_t{0}, uint8_t{1}}) {
+  for (uint8_t mode = 0; mode < 8; ++mode) {
     Bytes seed{mode};
     seed.insert(seed.end(), record.begin(), record.end());
     write_seed(dir, "record-" + std::to_string(mode), seed);
   }
+  Bytes old{4};
+  old.insert(old.end(), record.begin(), record.end() - fh::kRecordTrailerBytes);
+  write_seed(dir, "record-no-digest", old);
 }
 
 Bytes encode(const fiberhand_v1_Command& c) {

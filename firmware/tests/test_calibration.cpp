@@ -11,6 +11,7 @@
 #include "device/calibration.hpp"
 #include "tests/golden_io.hpp"
 #include "tests/no_heap.hpp"
+#include "tests/sealed_record.hpp"
 
 namespace {
 
@@ -31,12 +32,14 @@ std::vector<uint8_t> record_bytes() {
 }
 
 TEST(Calibration, TheHostsRecordParsesInPlace) {
-  const std::vector<uint8_t> rec = record_bytes();
+  const std::vector<uint8_t> rec = fh::test::sealed(record_bytes());
   static fh::Calibration cal;
   fh::TableStatus ts = fh::TableStatus::kOk;
   const unsigned long before = fh::test::g_allocations;
   ASSERT_EQ(fh::parse_calibration(rec.data(), rec.size(), kGlove, &cal, &ts), CalibrationStatus::kOk);
   EXPECT_EQ(fh::test::g_allocations, before);
+  EXPECT_EQ(cal.integrity, fh::RecordIntegrity::kVerified);
+  EXPECT_EQ(fh::record_trailer(rec.data(), rec.size()), fh::RecordIntegrity::kVerified);
   // The tables are the built-in glove's, byte for byte, pointing into the record.
   for (int d = 0; d < fh::kDigits; ++d) {
     const std::vector<uint8_t> want = read_golden(std::string("tables/") + kTableFiles[d] + ".fhtt");
@@ -57,24 +60,64 @@ TEST(Calibration, TheHostsRecordParsesInPlace) {
   EXPECT_EQ(std::memcmp(&cal.placement, &h.placement, sizeof cal.placement), 0);
   EXPECT_FALSE(cal.left);
   EXPECT_GT(cal.hand_length_q16, 150 * 65536);
+  // The golden record predates the digest: a write refuses it, the store's
+  // copy of it loads (kOptional), flagged.
+  const std::vector<uint8_t> old = record_bytes();
+  EXPECT_EQ(fh::parse_calibration(old.data(), old.size(), kGlove, &cal, &ts),
+            CalibrationStatus::kNoDigest);
+  ASSERT_EQ(fh::parse_calibration(old.data(), old.size(), kGlove, &cal, &ts,
+                                  fh::DigestRule::kOptional),
+            CalibrationStatus::kOk);
+  EXPECT_EQ(cal.integrity, fh::RecordIntegrity::kNoDigest);
+}
+
+// How the digest's presence is decided: by the decoder, not by the last bytes alone.
+TEST(Calibration, TheDigestIsTheRecordsLastFieldAsTheDecoderSeesIt) {
+  const std::vector<uint8_t> body = record_bytes();
+  static fh::Calibration cal;
+  fh::TableStatus ts = fh::TableStatus::kOk;
+  // Field 15 somewhere else than at the end: refused under either rule.
+  std::vector<uint8_t> early = fh::test::sealed(body);
+  early.push_back(0x38);  // hand length after the digest
+  early.push_back(0x02);
+  EXPECT_EQ(fh::parse_calibration(early.data(), early.size(), kGlove, &cal, &ts,
+                                  fh::DigestRule::kOptional),
+            CalibrationStatus::kDigestMismatch);
+  // Bytes that end like a trailer inside another field (an old record whose
+  // provenance string ends so): no digest, not a mismatch.
+  std::vector<uint8_t> lookalike = body;
+  const uint8_t head[] = {0x4A, 0x24, 0x2A, 0x22};  // alignment { station_id: 34 bytes }
+  lookalike.insert(lookalike.end(), head, head + sizeof head);
+  lookalike.push_back(fh::kRecordTrailerTag);
+  lookalike.push_back(fh::kRecordTrailerLength);
+  lookalike.insert(lookalike.end(), 32, 'x');
+  EXPECT_EQ(fh::record_trailer(lookalike.data(), lookalike.size()), fh::RecordIntegrity::kMismatch);
+  ASSERT_EQ(fh::parse_calibration(lookalike.data(), lookalike.size(), kGlove, &cal, &ts,
+                                  fh::DigestRule::kOptional),
+            CalibrationStatus::kOk);
+  EXPECT_EQ(cal.integrity, fh::RecordIntegrity::kNoDigest);
+  EXPECT_EQ(fh::parse_calibration(lookalike.data(), lookalike.size(), kGlove, &cal, &ts),
+            CalibrationStatus::kDigestMismatch);
 }
 
 TEST(Calibration, BadRecordsAreRefusedWithTheirReason) {
+  // The checks behind the digest, on the golden record (no digest, kOptional).
+  constexpr fh::DigestRule kOld = fh::DigestRule::kOptional;
   const std::vector<uint8_t> rec = record_bytes();
   static fh::Calibration cal;
   fh::TableStatus ts = fh::TableStatus::kOk;
   const uint8_t other[fh::kGloveIdBytes] = {'F', 'H', '-', 'L', '1', '-', '0', '0', '0', '7'};
-  EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size(), other, &cal, &ts),
+  EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size(), other, &cal, &ts, kOld),
             CalibrationStatus::kForeignGlove);
   // A handedness no enum value names (39): refused, never loaded as the enum
   // (found by fuzz_calibration under UBSan).
   std::vector<uint8_t> odd = rec;
   odd.push_back(0x18);  // field 3, varint
   odd.push_back(39);
-  EXPECT_EQ(fh::parse_calibration(odd.data(), odd.size(), kGlove, &cal, &ts),
+  EXPECT_EQ(fh::parse_calibration(odd.data(), odd.size(), kGlove, &cal, &ts, kOld),
             CalibrationStatus::kMalformed);
   // Truncated: the protobuf stream ends inside a field.
-  EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size() / 2, kGlove, &cal, &ts),
+  EXPECT_EQ(fh::parse_calibration(rec.data(), rec.size() / 2, kGlove, &cal, &ts, kOld),
             CalibrationStatus::kMalformed);
   // A flipped byte inside the first table's points: its own CRC catches it.
   std::vector<uint8_t> flipped = rec;
@@ -88,7 +131,7 @@ TEST(Calibration, BadRecordsAreRefusedWithTheirReason) {
   }
   ASSERT_GT(at, 0U);
   flipped[at + 200] ^= 0x10;
-  EXPECT_EQ(fh::parse_calibration(flipped.data(), flipped.size(), kGlove, &cal, &ts),
+  EXPECT_EQ(fh::parse_calibration(flipped.data(), flipped.size(), kGlove, &cal, &ts, kOld),
             CalibrationStatus::kBadTable);
   EXPECT_EQ(ts, fh::TableStatus::kBadCrc);
   // Random bytes are not a record.
@@ -98,7 +141,7 @@ TEST(Calibration, BadRecordsAreRefusedWithTheirReason) {
     x = x * 1103515245U + 12345U;
     b = static_cast<uint8_t>(x >> 24);
   }
-  EXPECT_NE(fh::parse_calibration(noise.data(), noise.size(), kGlove, &cal, &ts),
+  EXPECT_NE(fh::parse_calibration(noise.data(), noise.size(), kGlove, &cal, &ts, kOld),
             CalibrationStatus::kOk);
   // An empty record has no tables.
   EXPECT_NE(fh::parse_calibration(rec.data(), 0, kGlove, &cal, &ts), CalibrationStatus::kOk);

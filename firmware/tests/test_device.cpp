@@ -15,6 +15,7 @@
 #include "device/device.hpp"
 #include "generated/fiber_constants.hpp"
 #include "tests/golden_io.hpp"
+#include "tests/sealed_record.hpp"
 #include "tests/test_identity.hpp"
 
 namespace {
@@ -36,11 +37,27 @@ fh::DeviceIdentity identity() {
                                          fh::test::counter_random);
 }
 
-std::vector<uint8_t> calibration_golden() {
+// golden/calibration.bin: a record as the host built it before records carried
+// their own digest (the golden stays as it was; it is also the "old record").
+std::vector<uint8_t> calibration_unsealed() {
   const std::vector<uint8_t> blob = read_golden("calibration.bin");
   const uint8_t* p = blob.data() + 8;
   const uint32_t n = get<uint32_t>(p);
   return std::vector<uint8_t>(p, p + n);
+}
+
+using fh::test::sealed;
+
+std::vector<uint8_t> calibration_golden() { return sealed(calibration_unsealed()); }
+
+// A sealed record with more fields after its others (protobuf keeps the last
+// of a scalar field, so this changes just those), sealed again.
+std::vector<uint8_t> appended(std::vector<uint8_t> rec, const std::vector<uint8_t>& bytes) {
+  if (fh::record_trailer(rec.data(), rec.size()) == fh::RecordIntegrity::kVerified) {
+    rec.resize(rec.size() - fh::kRecordTrailerBytes);
+  }
+  rec.insert(rec.end(), bytes.begin(), bytes.end());
+  return sealed(rec);
 }
 
 // Send one command, decode the reply.
@@ -207,12 +224,23 @@ TEST(Device, BadCommandsAndBadCalibrationsAreRefusedAndChangeNothing) {
   EXPECT_EQ(link->send(command(0, fiberhand_v1_Command_reset_tag)).error,
             fiberhand_v1_ErrorCode_ERROR_MALFORMED);
   EXPECT_STREQ(link->reply.message, "command id 0 is reserved");
-  // A wrong CRC, a corrupted table and another glove's record: refused, old record kept.
+  // A wrong CRC, a corrupted record, a corrupted table sealed again, a record
+  // without its digest and another glove's record: refused, old record kept.
   EXPECT_EQ(write_record(link.get(), rec, 0x12345678U), fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID);
   std::vector<uint8_t> bad = rec;
   bad[bad.size() / 2] ^= 0x01;
   EXPECT_EQ(write_record(link.get(), bad, fh::crc32(bad.data(), bad.size())),
+            fiberhand_v1_ErrorCode_ERROR_INTEGRITY);
+  EXPECT_STREQ(link->reply.message, "record digest does not match its bytes");
+  std::vector<uint8_t> bad_table = calibration_unsealed();
+  bad_table[bad_table.size() / 2] ^= 0x01;
+  bad_table = sealed(bad_table);
+  EXPECT_EQ(write_record(link.get(), bad_table, fh::crc32(bad_table.data(), bad_table.size())),
             fiberhand_v1_ErrorCode_ERROR_CALIBRATION_INVALID);
+  const std::vector<uint8_t> old = calibration_unsealed();
+  EXPECT_EQ(write_record(link.get(), old, fh::crc32(old.data(), old.size())),
+            fiberhand_v1_ErrorCode_ERROR_INTEGRITY);
+  EXPECT_STREQ(link->reply.message, "calibration record has no digest");
   fh::DeviceIdentity other = identity();
   other.glove_id[9] = '7';
   auto device2 = std::make_unique<fh::Device>(flash.get(), kSlot, other);
@@ -242,9 +270,9 @@ namespace {
 
 // Protobuf keeps the last of a repeated scalar field, so appending a field
 // to a record changes just that field (here: one varint or one message).
-std::vector<uint8_t> with_field(std::vector<uint8_t> rec, std::initializer_list<uint8_t> bytes) {
-  rec.insert(rec.end(), bytes);
-  return rec;
+std::vector<uint8_t> with_field(const std::vector<uint8_t>& rec,
+                                std::initializer_list<uint8_t> bytes) {
+  return appended(rec, std::vector<uint8_t>(bytes));
 }
 
 std::vector<uint8_t> varint(uint64_t v) {
@@ -292,8 +320,7 @@ TEST(DeviceUnlock, FactoryDataNeedsTheStationUserDataDoesNot) {
   // User level (a new hand length) without an unlock: accepted.
   std::vector<uint8_t> hand = varint(uint64_t{190} << 17);  // zigzag(190 mm Q15.16)
   hand.insert(hand.begin(), 0x38);  // field 7, varint
-  std::vector<uint8_t> user = rec;
-  user.insert(user.end(), hand.begin(), hand.end());
+  const std::vector<uint8_t> user = appended(rec, hand);
   EXPECT_EQ(write(&b, user), fiberhand_v1_ErrorCode_ERROR_NONE);
   EXPECT_EQ(b.sequence(), 2U);
 
@@ -509,9 +536,9 @@ TEST(DeviceIdentity, InfoSaysWhetherACalibrationIsLoadedItsSequenceSizeAndDigest
   bad[bad.size() / 3] ^= 0x40;
   EXPECT_NE(write(&b, bad), fiberhand_v1_ErrorCode_ERROR_NONE);
   EXPECT_EQ(info_of(&b).calibration_sequence, 1U);
-  std::vector<uint8_t> user = rec;  // a new hand length: 190 mm (zigzag Q15.16)
-  user.push_back(0x38);
-  for (uint8_t v : varint(uint64_t{190} << 17)) user.push_back(v);
+  std::vector<uint8_t> hand{0x38};  // a new hand length: 190 mm (zigzag Q15.16)
+  for (uint8_t v : varint(uint64_t{190} << 17)) hand.push_back(v);
+  const std::vector<uint8_t> user = appended(rec, hand);
   ASSERT_EQ(write(&b, user), fiberhand_v1_ErrorCode_ERROR_NONE);
   info = info_of(&b);
   EXPECT_EQ(info.calibration_sequence, 2U);
@@ -533,8 +560,9 @@ TEST(DeviceIdentity, InfoSaysWhetherACalibrationIsLoadedItsSequenceSizeAndDigest
 
 TEST(DeviceIdentity, AStoredRecordThisFirmwareRefusesIsUnusableAndSaysWhy) {
   auto flash = std::make_unique<DeviceFlash>();
-  std::vector<uint8_t> rec = calibration_golden();
+  std::vector<uint8_t> rec = calibration_unsealed();
   rec[0] ^= 0xFF;  // no longer a CalibrationRecord; the store itself holds it intact
+  rec = sealed(rec);  // (sealed: the decode, not the digest, refuses it)
   {
     fh::CalibrationStore store(flash.get(), kSlot, identity().glove_id);
     ASSERT_EQ(store.mount(), fh::StoreStatus::kEmpty);
@@ -643,7 +671,7 @@ TEST(DeviceLog, BootWritesRefusalsUnlocksAndResetsAreLoggedInOrderAcrossReboots)
   EXPECT_EQ(ev.back().boot, 13U);
   EXPECT_EQ(ev.back().calibration_state, fiberhand_v1_CalibrationState_CALIBRATION_STATE_LOADED);
   EXPECT_EQ(ev.back().calibration_sequence, 1U);
-  EXPECT_STREQ(ev.back().message, "calibration loaded");
+  EXPECT_STREQ(ev.back().message, "calibration loaded (digest verified)");
   EXPECT_EQ(info_of(&b).boot, 13U);
   fh::test::test_uptime() = 0;
 }
@@ -668,9 +696,9 @@ TEST(DeviceCounters, CountersRunSinceBootAcrossCalibrationCommits) {
   };
   frames(3, 0);
   // A new wearer (user part only): the commit replaces the pipeline.
-  std::vector<uint8_t> user = rec;
-  user.push_back(0x38);
-  for (uint8_t v : varint(uint64_t{190} << 17)) user.push_back(v);
+  std::vector<uint8_t> hand{0x38};
+  for (uint8_t v : varint(uint64_t{190} << 17)) hand.push_back(v);
+  const std::vector<uint8_t> user = appended(rec, hand);
   ASSERT_EQ(write(&b, user), fiberhand_v1_ErrorCode_ERROR_NONE);
   frames(2, 10);
   fh::test::test_uptime() = 4321;
@@ -695,4 +723,152 @@ TEST(DeviceLog, AFlashWithoutRoomForTheLogSaysSo) {
   EXPECT_EQ(meta.capacity, 0U);
   const fiberhand_v1_Reply& r = link.send(command(id++, fiberhand_v1_Command_get_info_tag));
   EXPECT_EQ(r.kind.info.boot, 0U);
+}
+
+// --- the record's own digest (issue 20): every corruption refused, with its reason.
+namespace {
+
+// Where a value's varint (zigzag for sint32) sits in the record: the first
+// match, or npos.
+size_t find_bytes(const std::vector<uint8_t>& rec, const std::vector<uint8_t>& needle) {
+  for (size_t i = 0; i + needle.size() <= rec.size(); ++i) {
+    if (std::memcmp(&rec[i], needle.data(), needle.size()) == 0) return i;
+  }
+  return static_cast<size_t>(-1);
+}
+
+uint64_t zigzag(int32_t v) {
+  return (static_cast<uint64_t>(static_cast<uint32_t>(v)) << 1) ^ (v < 0 ? ~uint64_t{0} : 0U);
+}
+
+}  // namespace
+
+// The check Device::commit runs first (parse_calibration, DigestRule::kRequired)
+// over every single-bit flip and every truncation of the record.
+TEST(DeviceIntegrity, EveryBitFlipAndEveryTruncationIsRefusedByTheDigest) {
+  std::vector<uint8_t> rec = calibration_golden();
+  static fh::Calibration cal;
+  fh::TableStatus ts = fh::TableStatus::kOk;
+  ASSERT_EQ(fh::parse_calibration(rec.data(), rec.size(), identity().glove_id, &cal, &ts),
+            fh::CalibrationStatus::kOk);
+  EXPECT_EQ(cal.integrity, fh::RecordIntegrity::kVerified);
+  size_t mismatch = 0;
+  size_t no_digest = 0;
+  for (size_t i = 0; i < rec.size(); ++i) {
+    for (int bit = 0; bit < 8; ++bit) {
+      rec[i] ^= static_cast<uint8_t>(1U << bit);
+      const fh::CalibrationStatus s =
+          fh::parse_calibration(rec.data(), rec.size(), identity().glove_id, &cal, &ts);
+      rec[i] ^= static_cast<uint8_t>(1U << bit);
+      // Only the trailer's tag and length make it "no digest"; every other flip a mismatch.
+      const bool header = i + fh::kRecordTrailerBytes == rec.size() ||
+                          i + fh::kRecordTrailerBytes == rec.size() + 1;
+      ASSERT_EQ(s, header ? fh::CalibrationStatus::kNoDigest : fh::CalibrationStatus::kDigestMismatch)
+          << "byte " << i << " bit " << bit;
+      (header ? no_digest : mismatch) += 1;
+    }
+  }
+  EXPECT_EQ(no_digest, 16U);
+  EXPECT_EQ(mismatch, 8 * rec.size() - 16);
+  for (size_t n = 0; n < rec.size(); ++n) {
+    const fh::CalibrationStatus s =
+        fh::parse_calibration(rec.data(), n, identity().glove_id, &cal, &ts);
+    ASSERT_TRUE(s == fh::CalibrationStatus::kNoDigest || s == fh::CalibrationStatus::kDigestMismatch)
+        << "truncated to " << n << ": " << fh::to_string(s);
+  }
+}
+
+TEST(DeviceIntegrity, ACorruptedWriteIsRefusedWithTheReasonAndLogged) {
+  Bench b;
+  const std::vector<uint8_t> rec = calibration_golden();
+  ASSERT_EQ(unlock(b.link.get(), kSecret), fiberhand_v1_ErrorCode_ERROR_NONE);
+  ASSERT_EQ(write(&b, rec), fiberhand_v1_ErrorCode_ERROR_NONE);
+  EXPECT_EQ(info_of(&b).calibration_integrity,
+            fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_VERIFIED);
+  // The issue's reproduction: one bit in the hand shape moves a bone 64 mm
+  // (34.68 -> 98.68 mm); without the digest the record still parses.
+  static fh::Calibration cal;
+  fh::TableStatus ts = fh::TableStatus::kOk;
+  ASSERT_EQ(fh::parse_calibration(rec.data(), rec.size(), identity().glove_id, &cal, &ts),
+            fh::CalibrationStatus::kOk);
+  const int32_t bone = cal.shape.bone[1][0].raw;
+  ASSERT_EQ(zigzag(bone) >> 23 & 1U, 0U);
+  ASSERT_GE(zigzag(bone), uint64_t{1} << 21);  // a 4-byte varint: byte 3 holds bit 23
+  const size_t at = find_bytes(rec, varint(zigzag(bone)));
+  ASSERT_NE(at, static_cast<size_t>(-1));
+  std::vector<uint8_t> body = calibration_unsealed();
+  body[at + 3] ^= 0x04;
+  ASSERT_EQ(fh::parse_calibration(body.data(), body.size(), identity().glove_id, &cal, &ts,
+                                  fh::DigestRule::kOptional),
+            fh::CalibrationStatus::kOk);
+  EXPECT_EQ(cal.shape.bone[1][0].raw, bone + (64 << 16));
+  std::vector<uint8_t> flipped = rec;
+  flipped[at + 3] ^= 0x04;
+  uint32_t events = 0;
+  const auto refused = [&](const std::vector<uint8_t>& bad, const char* words) {
+    EXPECT_EQ(write(&b, bad), fiberhand_v1_ErrorCode_ERROR_INTEGRITY);
+    EXPECT_STREQ(b.link->reply.message, words);
+    const std::vector<fiberhand_v1_DeviceEvent> ev = read_log(b.link.get(), &b.next_id);
+    ASSERT_FALSE(ev.empty());
+    EXPECT_EQ(ev.back().kind, fiberhand_v1_EventKind_EVENT_CALIBRATION_REFUSED);
+    EXPECT_EQ(ev.back().error, fiberhand_v1_ErrorCode_ERROR_INTEGRITY);
+    EXPECT_STREQ(ev.back().message, words);
+    EXPECT_EQ(ev.back().calibration_bytes, bad.size());
+    const std::vector<uint8_t> digest = sha256_of(bad);
+    EXPECT_EQ(bytes_of(ev.back().calibration_sha256_prefix),
+              std::vector<uint8_t>(digest.begin(), digest.begin() + 16));
+    ++events;
+  };
+  refused(flipped, "record digest does not match its bytes");
+  // The trailer: its tag and length, and its digest's first and last bytes.
+  for (size_t i : {rec.size() - 34, rec.size() - 33, rec.size() - 32, rec.size() - 1}) {
+    std::vector<uint8_t> bad = rec;
+    bad[i] ^= 0x01;
+    refused(bad, i < rec.size() - 32 ? "calibration record has no digest"
+                                     : "record digest does not match its bytes");
+  }
+  for (size_t n : {rec.size() - 1, rec.size() - 34, rec.size() / 2}) {
+    refused(std::vector<uint8_t>(rec.begin(), rec.begin() + static_cast<std::ptrdiff_t>(n)),
+            "calibration record has no digest");
+  }
+  refused(calibration_unsealed(), "calibration record has no digest");
+  EXPECT_EQ(events, 9U);
+  EXPECT_EQ(b.sequence(), 1U);  // the good record stays
+  EXPECT_TRUE(b.device->calibrated());
+}
+
+TEST(DeviceIntegrity, AStoredRecordWithoutDigestLoadsFlaggedOneWithAWrongDigestDoesNot) {
+  const auto boot_with = [](const std::vector<uint8_t>& stored, fh::StoreStatus want,
+                            fiberhand_v1_CalibrationIntegrity integrity, const char* words) {
+    auto flash = std::make_unique<DeviceFlash>();
+    {
+      fh::CalibrationStore store(flash.get(), kSlot, identity().glove_id);
+      ASSERT_EQ(store.mount(), fh::StoreStatus::kEmpty);
+      ASSERT_EQ(store.write(stored.data(), stored.size()), fh::StoreStatus::kOk);
+    }
+    auto device = std::make_unique<fh::Device>(flash.get(), kSlot, identity());
+    EXPECT_EQ(device->boot(), want);
+    Link link{device.get(), {}, {}};
+    const fiberhand_v1_DeviceInfo info = link.send(command(1, fiberhand_v1_Command_get_info_tag)).kind.info;
+    EXPECT_EQ(info.calibration_integrity, integrity);
+    EXPECT_EQ(bytes_of(info.calibration_sha256), sha256_of(stored));
+    uint32_t id = 2;
+    const std::vector<fiberhand_v1_DeviceEvent> events = read_log(&link, &id);
+    ASSERT_EQ(events.size(), 1U);
+    EXPECT_STREQ(events[0].message, words);
+  };
+  // Written before records carried a digest: still loads, and says so.
+  boot_with(calibration_unsealed(), fh::StoreStatus::kOk,
+            fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_NO_DIGEST,
+            "calibration loaded (no digest)");
+  // A digest that does not match (a bit the store's CRC did not see: the
+  // record was corrupted before it was stored): unusable.
+  std::vector<uint8_t> bad = calibration_golden();
+  bad[bad.size() / 3] ^= 0x08;
+  boot_with(bad, fh::StoreStatus::kVerifyFailed,
+            fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_MISMATCH,
+            "stored calibration unusable: record digest does not match its bytes");
+  boot_with(calibration_golden(), fh::StoreStatus::kOk,
+            fiberhand_v1_CalibrationIntegrity_CALIBRATION_INTEGRITY_VERIFIED,
+            "calibration loaded (digest verified)");
 }

@@ -23,6 +23,8 @@
                      [--method fiberhand|paper] [--rejected-out REJECTED.pb]
     fiberhand calibrate transfer --calibration CALIB.pb --glove OTHER.mcap --mocap OTHER.c3d
                      (fiberhand/station/commands.py)
+    fiberhand calib inspect CALIB.pb | validate CALIB.pb [--glove-id ID]
+                     | seal OLD.pb --out NEW.pb [--force]   (fiberhand/device/calib_commands.py)
 
 User errors (a bad glove file, bad values, an unwritable directory) print
 one line ``fiberhand: error: ...`` to stderr and exit with status 2; no
@@ -473,6 +475,48 @@ def _usb_link(selector: str | None) -> Any:
         raise UserError(f"device: {exc}") from exc
 
 
+def _checked_record(path: Path, *, require_digest: bool = True) -> bytes:
+    """A calibration record file the host may send or compare: its digest and fields
+    checked before the device is contacted (UserError naming the file and the reason)."""
+    from fiberhand.device.calibration import RecordError, check_record
+
+    try:
+        record = path.read_bytes()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        check_record(record, require_digest=require_digest)
+    except RecordError as exc:
+        raise UserError(f"{path}: {exc}") from exc
+    return record
+
+
+def _verify(dev: Any, record: bytes, path: Path) -> str:
+    """Compare the device's calibration with ``record``: the SHA-256 the device reports
+    for its stored record (DeviceInfo) against the file's, then the bytes read back.
+    Returns the line to print; UserError when they differ."""
+    import hashlib
+
+    from fiberhand.device import report
+
+    want = hashlib.sha256(record).digest()
+    info = dev.info()
+    if info.calibration_state not in (0, 2):  # 0: an older firmware, which does not say
+        raise UserError(f"verification failed: the device's calibration is "
+                        f"{report.CALIBRATION_STATES.get(info.calibration_state, '?')}, "
+                        f"not {path}")
+    got = bytes(info.calibration_sha256)
+    if got and got != want:
+        raise UserError(f"verification failed: the device's calibration has sha256 "
+                        f"{got.hex()[:16]}..., {path} has {want.hex()[:16]}...")
+    back = dev.read_calibration()
+    if back != record or hashlib.sha256(back).digest() != want:
+        raise UserError("verification failed: the device holds other bytes")
+    how = "sha256 on both" if got else "read back byte for byte (this firmware reports no sha256)"
+    return (f"verified: the device's calibration equals {path} ({how}: {want.hex()}; "
+            f"device: {report.integrity_words(info.calibration_integrity)})")
+
+
 def _cmd_device(args: argparse.Namespace) -> int:
     from fiberhand.device import report
     from fiberhand.device.client import DeviceClient, DeviceError, session_frames
@@ -490,6 +534,10 @@ def _cmd_device(args: argparse.Namespace) -> int:
             raise UserError(f"{args.file} does not exist")
         return session_frames(read_session(args.file))
 
+    # A record to write or compare is checked before the device is contacted.
+    record = b""
+    if args.action in ("write-calib", "verify"):
+        record = _checked_record(args.file, require_digest=args.action == "write-calib")
     try:
         with DeviceClient(args.port, timeout_s=args.timeout, link=_usb_link(args.usb)) as dev:
             if args.action == "info":
@@ -518,9 +566,6 @@ def _cmd_device(args: argparse.Namespace) -> int:
                 args.file.write_bytes(data)
                 print(f"wrote {len(data)} bytes to {args.file}")
             elif args.action in ("write-calib", "verify"):
-                if not args.file.is_file():
-                    raise UserError(f"{args.file} does not exist")
-                record = args.file.read_bytes()
                 if args.action == "write-calib":
                     key = read_key(args.station_key) if args.station_key else None
                     try:
@@ -529,6 +574,11 @@ def _cmd_device(args: argparse.Namespace) -> int:
                         if exc.code == "ERROR_LOCKED" and key is None:
                             raise UserError(f"device: {exc}; this record changes the factory "
                                             "calibration: pass --station-key") from exc
+                        if exc.code == "ERROR_INTEGRITY":
+                            raise UserError(
+                                f"device: {exc}; the device found the record's own digest "
+                                f"broken: the bytes changed after the host checked "
+                                f"{args.file} (the link, or the host's memory)") from exc
                         if not exc.code:  # no answer: the device may or may not have it
                             raise UserError(
                                 f"device: {exc}; whether the write took effect is unknown: "
@@ -536,9 +586,7 @@ def _cmd_device(args: argparse.Namespace) -> int:
                         raise
                     print(f"calibration written ({len(record)} bytes), sequence {seq}")
                 if args.action == "verify" or not args.no_verify:
-                    if dev.read_calibration() != record:
-                        raise UserError("verification failed: the device holds other bytes")
-                    print("verified: the device's calibration equals the file")
+                    print(_verify(dev, record, args.file))
             elif args.action == "replay":
                 frames = session_file()
                 poses: list[Any] = []
@@ -691,13 +739,15 @@ def build_parser() -> argparse.ArgumentParser:
     vs.add_parser("reset", help="forget the previous frame")
     a = vs.add_parser("read-calib", help="save the device's calibration record")
     a.add_argument("file", type=output_file, metavar="OUT.pb")
-    a = vs.add_parser("write-calib", help="write a calibration record (verified by default)")
+    a = vs.add_parser("write-calib", help="write a calibration record: its digest and fields "
+                                          "checked first, verified after (by default)")
     a.add_argument("file", type=input_file, metavar="CALIB.pb")
     a.add_argument("--no-verify", action="store_true", help="skip the read-back")
     a.add_argument("--station-key", type=Path, default=os.environ.get("FIBERHAND_STATION_KEY"),
                    metavar="KEY", help="the station's key file (64 hex digits; default "
                    "$FIBERHAND_STATION_KEY): unlocks the factory calibration for this write")
-    a = vs.add_parser("verify", help="compare the device's calibration with a file")
+    a = vs.add_parser("verify", help="compare the device's calibration with a file (the "
+                                     "sha256 the device reports, then the bytes read back)")
     a.add_argument("file", type=input_file, metavar="CALIB.pb")
     a = vs.add_parser("replay", help="run a recording's frames through the device, one "
                                      "command each (resent when lost: every frame answered)")
@@ -718,6 +768,9 @@ def build_parser() -> argparse.ArgumentParser:
     from fiberhand.station.commands import add_commands as add_calibrate_commands
 
     add_calibrate_commands(sub)
+    from fiberhand.device.calib_commands import add_commands as add_calib_commands
+
+    add_calib_commands(sub)
     return parser
 
 

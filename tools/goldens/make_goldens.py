@@ -42,7 +42,10 @@ firmware decodes with nanopb and re-encodes byte for byte.
 
 Calibration record (``calibration.bin``, magic "FHGC", `calibration_records`):
 the record the host builds for the device's store, which the firmware
-parses in place (tables, placement, hand).
+parses in place (tables, placement, hand), without the digest every record
+has carried since issue 20 (`unsealed`): the file stays as it was, the
+firmware's tests seal it as the host does (firmware/tests/sealed_record.hpp)
+and also use it as a record from before the digest.
 
 Registration (``registration.bin``):
 Inputs are real reconstructions: a short simulated session (seeded, default
@@ -69,7 +72,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from fiberhand.device.calibration import Provenance, calibration_record
+from fiberhand.device.calibration import Provenance, calibration_record, unsealed
 from fiberhand.device.framing import MAX_PAYLOAD, encode_frame
 from fiberhand.fiberpath import root_for_placement
 from fiberhand.firmware.encode import (
@@ -313,7 +316,7 @@ def calibration_records(session: Session) -> tuple[bytes, list[bytes]]:
 
     The built-in glove's x3 tables, the golden session's scaled hand and the
     nominal placement (as ik.bin), glove id GLOVE_ID. One record: u32 length,
-    the serialized record.
+    the serialized record without its digest (the module's docstring says why).
     """
     glove = load_glove()
     meta = session.metadata
@@ -322,6 +325,7 @@ def calibration_records(session: Session) -> tuple[bytes, list[bytes]]:
         scale_hand(meta.hand_length_mm, meta.hand_breadth_mm),
         rounded_placement(glove.hub.placement), meta.hand_length_mm, meta.hand_breadth_mm,
         provenance=Provenance(source="golden", station_id="goldens"))
+    record = unsealed(record)
     return b"", [struct.pack("<I", len(record)) + record]
 
 

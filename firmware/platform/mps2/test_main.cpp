@@ -231,6 +231,9 @@ fiberhand_v1_Command& command(uint32_t id, pb_size_t which) {
   return g_cmd;
 }
 
+// The record as written (the golden's, sealed).
+uint8_t g_record[fh::kMaxRecordBytes];
+
 // Static, constructed at start-up: a device with its pipeline is ~170 KB.
 fh::Device g_first(&g_flash, kSlot, identity());
 fh::Device g_rebooted(&g_flash, kSlot, identity());
@@ -240,9 +243,17 @@ void test_device_calibration_write_and_reboot() {
   CHECK(size > 12);
   if (size <= 12) return;
   const uint8_t* p = g_file + 8;
-  const uint32_t n = get<uint32_t>(p);
-  CHECK(12 + n <= size);
-  const uint8_t* rec = p;
+  const uint32_t body_n = get<uint32_t>(p);
+  CHECK(12 + body_n <= size && body_n + fh::kRecordTrailerBytes <= sizeof g_record);
+  if (12 + body_n > size || body_n + fh::kRecordTrailerBytes > sizeof g_record) return;
+  // The golden predates the record's digest: sealed here as the host seals
+  // every record it writes (tests/sealed_record.hpp).
+  std::memcpy(g_record, p, body_n);
+  uint8_t trailer[fh::kRecordTrailerBytes];
+  fh::make_record_trailer(g_record, body_n, trailer);
+  std::memcpy(g_record + body_n, trailer, sizeof trailer);
+  const uint32_t n = body_n + static_cast<uint32_t>(fh::kRecordTrailerBytes);
+  const uint8_t* rec = g_record;
   const fh::DeviceIdentity id = identity();
   {
     fh::Device& device = g_first;

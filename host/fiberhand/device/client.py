@@ -25,6 +25,7 @@ from typing import Any
 
 import serial
 
+from fiberhand.device.calibration import check_record
 from fiberhand.device.framing import FrameReader, LinkCounters, encode_frame
 from fiberhand.device.unlock import device_secret, unlock_response
 
@@ -204,13 +205,18 @@ class DeviceClient:
         return bytes(out)
 
     def write_calibration(self, record: bytes, progress: ProgressFn | None = None,
-                          station_key: bytes | None = None) -> int:
+                          station_key: bytes | None = None, *, check: bool = True) -> int:
         """Write a calibration record; returns the store's new sequence number.
 
         A record that changes the factory part (tables, handedness, alignment)
         needs ``station_key``; one that changes only the user part does not.
+        The record is checked before anything is sent (`calibration.check_record`:
+        its digest, then its fields; RecordError, a ValueError, says why);
+        ``check=False`` sends it unchecked, for tests of the device's own checks.
         """
         pb = _pb()
+        if check:
+            check_record(record)
         if station_key is not None:
             self.unlock(station_key)
         self.call(write_calibration=pb.WriteCalibration(

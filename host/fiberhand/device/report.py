@@ -16,6 +16,13 @@ UNKNOWN = "unknown"
 #: CalibrationState (device.proto) in words; 0 is an older firmware's silence.
 CALIBRATION_STATES = {1: "none", 2: "loaded", 3: "stored but unusable by this firmware"}
 
+#: CalibrationIntegrity (device.proto) in words: what the stored record's own digest says.
+CALIBRATION_INTEGRITY = {
+    1: "digest verified",
+    2: "no digest (a record stored before records carried one; still in use)",
+    3: "digest does not match the stored bytes (the record is not used)",
+}
+
 #: EventKind (device.proto) in words.
 EVENT_KINDS = {1: "boot", 2: "calibration written", 3: "calibration refused", 4: "unlocked",
                5: "unlock failed", 6: "reset"}
@@ -49,6 +56,11 @@ def _calibration_words(state: int, sequence: int, size: int, sha256: bytes) -> s
     return ", ".join(parts)
 
 
+def integrity_words(value: int) -> str:
+    """DeviceInfo.calibration_integrity in words; 0 is an older firmware's (or no record)."""
+    return CALIBRATION_INTEGRITY.get(value, f"integrity {value}" if value else UNKNOWN)
+
+
 def info_lines(info: Any) -> list[str]:
     """Every field of a DeviceInfo, one line each (the glove first)."""
     glove = bytes(info.glove_id).rstrip(b"\x00").decode(errors="replace")
@@ -61,6 +73,8 @@ def info_lines(info: Any) -> list[str]:
                                              info.calibration_bytes,
                                              bytes(info.calibration_sha256)),
     ]
+    if info.calibration_state in (2, 3):
+        lines.append(f"calibration record digest: {integrity_words(info.calibration_integrity)}")
     if info.factory_sha256:
         lines.append(f"factory part sha256 {bytes(info.factory_sha256).hex()}")
     if info.calibration_state == 3:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import socket
 import threading
 from collections.abc import Iterator
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from fiberhand.device import calibration_record
+from fiberhand.device.calibration import seal, unsealed
 from fiberhand.device.client import DeviceClient, DeviceError, session_frames
 from fiberhand.device.simdevice import SimDevice
 from fiberhand.firmware.replay import replay_raw_theta
@@ -223,10 +225,26 @@ def test_cli_device_commands(tmp_path: Path, device: SimDevice,
     assert "sequence 1" in out and "verified" in out
     assert main([*port, "read-calib", str(tmp_path / "back.pb")]) == 0
     assert (tmp_path / "back.pb").read_bytes() == calib.read_bytes()
+    assert main([*port, "verify", str(calib)]) == 0
+    out = capsys.readouterr().out
+    assert f"sha256 on both: {hashlib.sha256(calib.read_bytes()).hexdigest()}" in out
+    assert "device: digest verified" in out
+    assert main([*port, "info"]) == 0
+    assert "calibration record digest: digest verified" in capsys.readouterr().out
+    # Another good record: the device's digest differs from the file's.
     other = tmp_path / "other.pb"
-    other.write_bytes(calib.read_bytes()[:-10] + bytes(10))
+    other.write_bytes(calibration_record(GLOVE_ID, TABLES, scale_hand(200.0),
+                                         GLOVE.hub.placement, 200.0, 90.0))
     assert main([*port, "verify", str(other)]) == 2
-    assert "verification failed" in capsys.readouterr().err
+    assert "verification failed: the device's calibration has sha256" in capsys.readouterr().err
+    # A corrupted file: refused before the device is asked anything.
+    bad = tmp_path / "bad.pb"
+    bad.write_bytes(calib.read_bytes()[:-10] + bytes(10))
+    for action in ("verify", "write-calib"):
+        assert main([*port, action, str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert f"{bad}: its digest does not match its bytes" in err
+        assert err.count("\n") == 1
     short_session(tmp_path / "s.mcap", ErrorModel(), 0.5, 21)
     assert main([*port, "--quiet", "replay", str(tmp_path / "s.mcap"),
                  "--out", str(tmp_path / "replay.npz")]) == 0
@@ -344,8 +362,9 @@ def test_info_and_log_say_the_calibration_state_its_writes_and_refusals(
                                 190.0, 85.0)
     calib = tmp_path / "calib.pb"
     calib.write_bytes(record)
-    corrupted = bytearray(record)
+    corrupted = bytearray(unsealed(record))
     corrupted[len(record) // 2] ^= 0x01  # inside a tunnel table: its own CRC fails
+    corrupted = bytearray(seal(bytes(corrupted)))  # ... behind a digest that holds
     bad = tmp_path / "bad.pb"
     bad.write_bytes(bytes(corrupted))
     key = tmp_path / "station.key"
@@ -356,8 +375,12 @@ def test_info_and_log_say_the_calibration_state_its_writes_and_refusals(
     assert "calibration: none" in out and "boot 1 " in out
     assert main([*port, "--quiet", "write-calib", str(calib), "--station-key", str(key)]) == 0
     capsys.readouterr()
+    # The host refuses it before sending anything; forced past that, the device does.
     assert main([*port, "--quiet", "write-calib", str(bad), "--no-verify"]) == 2
-    assert "tunnel table CRC mismatch (ERROR_CALIBRATION_INVALID)" in capsys.readouterr().err
+    assert f"{bad}: tunnel table 1 (index): tunnel table CRC mismatch" in capsys.readouterr().err
+    with DeviceClient(device.url) as client, pytest.raises(
+            DeviceError, match=r"tunnel table CRC mismatch \(ERROR_CALIBRATION_INVALID\)"):
+        client.write_calibration(bytes(corrupted), check=False)
     assert main([*port, "info"]) == 0
     out = capsys.readouterr().out
     digest = hashlib.sha256(record).hexdigest()
@@ -389,7 +412,8 @@ def test_info_and_log_say_the_calibration_state_its_writes_and_refusals(
         assert len(lines) == 3
         assert lines[0].split()[0] == "4"
         assert lines[1].split()[:3] == ["5", "boot", "2"]
-        assert f"boot: calibration loaded; sequence 1, {len(record)} bytes" in lines[1]
+        assert (f"boot: calibration loaded (digest verified); sequence 1, {len(record)} bytes"
+                in lines[1])
         assert main([*port, "info"]) == 0
         assert "boot 2 " in capsys.readouterr().out
     finally:
@@ -502,3 +526,47 @@ def test_a_flash_image_from_before_the_event_log_is_extended_and_keeps_its_calib
     assert [e.kind for e in events] == [pb.EVENT_BOOT] and events[0].boot == 1
     assert events[0].calibration_state == pb.CALIBRATION_STATE_LOADED
     assert log.first_sequence == 1 and log.next_sequence == 2 and log.persistent
+
+
+def test_corrupted_records_forced_past_the_host_are_refused_by_the_device(
+        tmp_path: Path, device: SimDevice) -> None:
+    """The host's check off (DeviceClient.write_calibration(check=False)): single-bit
+    flips (the issue's bone flip, every bit of the digest's tag and length, bytes across
+    the record and its digest) and truncations reach the device, which refuses each with
+    ERROR_INTEGRITY and its reason, logs it, and keeps the record it had. (Every flip and
+    every truncation is refused by the host in test_calibration.py, and by the device's
+    check in firmware/tests/test_device.cpp.)"""
+    from fiberhand.device.calibration import factory_sha256
+    from fiberhand.device.test_calibration import bone_flip
+
+    record = calibration_record(GLOVE_ID, TABLES, scale_hand(190.0), GLOVE.hub.placement,
+                                190.0, 85.0)
+    n = len(record)
+    at, bit = bone_flip(record)
+    flips = [(at, bit)] + [(i, b) for i in (n - 34, n - 33) for b in range(8)]
+    flips += [(i, i % 8) for i in range(0, n, n // 24)] + [(n - 32, 0), (n - 1, 7)]
+    cuts = [1, n // 2, n - 35, n - 34, n - 33, n - 1]
+    with DeviceClient(device.url) as client:
+        assert client.write_calibration(record, station_key=STATION_KEY) == 1
+        info = client.info()
+        assert info.calibration_integrity == pb.CALIBRATION_INTEGRITY_VERIFIED
+        assert bytes(info.factory_sha256) == factory_sha256(pb.CalibrationRecord.FromString(
+            record))
+        _, page = client.log()
+        first = page.next_sequence
+        for i, b in flips:
+            bad = bytearray(record)
+            bad[i] ^= 1 << b
+            words = ("no digest" if n - 34 <= i < n - 32
+                     else "record digest does not match its bytes")
+            with pytest.raises(DeviceError, match=f"{words}.*ERROR_INTEGRITY"):
+                client.write_calibration(bytes(bad), check=False)
+        for k in cuts:
+            with pytest.raises(DeviceError, match="ERROR_INTEGRITY"):
+                client.write_calibration(record[:k], check=False)
+        events, _ = client.log(first)
+        assert len(events) == len(flips) + len(cuts)
+        assert all(e.kind == pb.EVENT_CALIBRATION_REFUSED and e.error == pb.ERROR_INTEGRITY
+                   and e.message for e in events)
+        assert client.info().calibration_sequence == 1
+        assert client.read_calibration() == record
