@@ -48,6 +48,18 @@ def test_info_in_words_for_each_calibration_state() -> None:
     assert ("calibration: stored but unusable by this firmware, sequence 2, 10 bytes, "
             "sha256 unknown") in unusable
     assert any("device log" in line for line in unusable)
+    # The stored record's own digest: verified, a record from before digests (still
+    # used), one that fails; an older firmware (0) says unknown; a newer value its number.
+    for value, words in ((pb.CALIBRATION_INTEGRITY_VERIFIED, "digest verified"),
+                         (pb.CALIBRATION_INTEGRITY_NO_DIGEST, "no digest (a record stored "
+                          "before records carried one; still in use)"),
+                         (pb.CALIBRATION_INTEGRITY_MISMATCH, "digest does not match the "
+                          "stored bytes (the record is not used)"),
+                         (0, "unknown"), (7, "integrity 7")):
+        info = pb.DeviceInfo(calibration_state=pb.CALIBRATION_STATE_LOADED,
+                             calibration_integrity=cast(Any, value))
+        assert f"calibration record digest: {words}" in report.info_lines(info)
+    assert not any("record digest" in line for line in empty)
     # A state a newer firmware may add: its number, not an exception.
     assert "calibration: state 9, sequence 0, 0 bytes, sha256 unknown" in report.info_lines(
         pb.DeviceInfo(calibration_state=cast(Any, 9)))
