@@ -455,10 +455,10 @@ def _table(passes: Mapping[str, list[_SessionPass]]) -> EvaluationTable:
     return table
 
 
-def _alignment_gains(table: EvaluationTable) -> dict[str, Any]:
+def _alignment_gains(cells: Mapping[str, Any]) -> dict[str, Any]:
     """Our method's F.MKPE gain (base minus aligned, against the mocap reference) per phase,
-    and the gain the true tunnels give (base minus oracle), with their ratio."""
-    cells = table.to_dict()
+    and the gain the true tunnels give (base minus oracle), with their ratio, from the
+    table's ``to_dict()`` cells."""
 
     def gain(condition: str, phase: str) -> float | None:
         a, b = cells["base"][phase]["fmkpe_mm"], cells[condition][phase]["fmkpe_mm"]
@@ -589,12 +589,13 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
     t_oracle = time.perf_counter() - t0
     passes = {"base": base, "aligned": aligned, "oracle": oracle}
     table = _table(passes)
+    cells, pooled = table.to_dict(), table.pooled()  # each an O(frames) summary: once
     transfers = [TransferScore(_name(i, k), _rom(sp).scores.fmkpe_mm, sp.own_scores.fmkpe_mm,
                                {d: v["applied"] for d, v in own[(i, k)][1].items()})
                  for (i, k), sp in zip(sessions_all, aligned, strict=True)
                  if sp.own_scores is not None]
     calibration = {**calibration_summary(factory, g, truth_bias, transfers),
-                   **_alignment_gains(table)}
+                   **_alignment_gains(cells)}
     t0 = time.perf_counter()
     device = run_device_stage(out, _device_dons(sessions, aligned), factory,
                               progress("device: flash the calibration, replay over the link"))
@@ -625,11 +626,11 @@ def run_demo(out_dir: str | os.PathLike[str], config: DemoConfig | None = None, 
         "methods": {"reference": OURS, "paper_method": "paper", "firmware": FIRMWARE_METHOD,
                     "station": factory.method, "transfer": OURS,
                     "fidelity_against": f"paper_method.aligned ({FIRMWARE_METHOD})"},
-        "reference": {c: table.to_dict()[c] for c in ("base", "aligned", "oracle")},
-        "reference_pooled": {c: table.pooled()[c] for c in ("base", "aligned", "oracle")},
-        "paper_method": {c: table.to_dict()[f"paper_{c}"] for c in ("base", "aligned")},
-        "paper_method_pooled": {c: table.pooled()[f"paper_{c}"] for c in ("base", "aligned")},
-        "firmware": {**table.to_dict()["firmware"], "pooled": table.pooled()["firmware"],
+        "reference": {c: cells[c] for c in ("base", "aligned", "oracle")},
+        "reference_pooled": {c: pooled[c] for c in ("base", "aligned", "oracle")},
+        "paper_method": {c: cells[f"paper_{c}"] for c in ("base", "aligned")},
+        "paper_method_pooled": {c: pooled[f"paper_{c}"] for c in ("base", "aligned")},
+        "firmware": {**cells["firmware"], "pooled": pooled["firmware"],
                      "tables": "aligned", "method": FIRMWARE_METHOD,
                      **_firmware_timing(aligned)},
         "fidelity": _fidelity_summary(aligned),
