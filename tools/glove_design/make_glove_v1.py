@@ -280,8 +280,8 @@ def build_document() -> dict:
     half = np.radians(HUB_PITCH_DEG) / 2.0
     document = {
         "schema": "fiberhand.glove",
-        "version": "1.1.2",  # 1.1.1: search ranges from the knuckle-lifting fiber route;
-        # 1.1.2: search ranges from the elastic-rod fiber route
+        "version": "1.1.3",  # 1.1.1: search ranges from the knuckle-lifting fiber route;
+        # 1.1.2: from the elastic-rod fiber route; 1.1.3: the rod tilting in the hub's bore
         "glove_model": "FH-L1",
         "handedness": "right",
         "generated_by": "tools/glove_design/make_glove_v1.py -- do not edit; regenerate",

@@ -32,7 +32,8 @@ class FiberRoute:
         (the outlet end of the tunnel is not covered).
     converged: False when the rod solve stopped at its iteration bound.
     rod_nodes_mm (N + 1, 3): the rod's nodes from the end of the distal run
-        to the tunnel entrance (None for the spline route); a warm start.
+        to its clamp in the hub's bore (the tunnel entrance with the rigid
+        clamp, ``bore_mm=0``; None for the spline route); a warm start.
     loops_mm: role ("intermediate", "proximal") -> (3,) hub frame: where each
         fabric loop's centre sits once the rod has pushed it (its rest
         locator plus the spring's displacement, `rod.displaced_loops`); None

@@ -12,12 +12,15 @@ the knuckles (`spline_route.route_fiber_spline`). Both start with a
 straight run of :data:`DISTAL_RUN_MM` along the distal phalanx at the
 fixture, so the paper's distal direction d = (x_N - x_{N-5}) / |.| is
 exactly that axis. `route_fiber_rod` models the fiber's nitinol tube as an elastic rod
-(`rod.py`): clamped along that run and along the tunnel at its entrance,
+(`rod.py`): clamped along that run and along the tunnel inside the hub,
 sliding freely through the fabric loops (each a spring beyond its play) and
 into the tunnel (its free length is part of the solve), lying over the
 dorsal skin (`digit_skin`: each bone a tapered capsule of the locator
 heights, whose round ends are the knuckles over a flexed joint) which it
-cannot enter; a cubic spline through its nodes is the centerline. Both then
+cannot enter, and on into the hub's bore, where the 0.4 mm tube tilts in the
+1.0 mm bore (wall points along the tunnel's centerline hold it within the
+play) until it is clamped on the centerline :data:`BORE_LENGTH_MM` inside;
+a cubic spline through its nodes is the centerline. Both then
 follow the tunnel's own cubic interpolant inside the hub and a straight run
 past the outlet, and are resampled at the fiber's spacing from the distal
 grating backwards, so index n-1 is the distal grating and index 0 the
@@ -78,14 +81,13 @@ WARM_DEPTH_MM = 0.05
 #: Length of the metacarpal's dorsal skin proximal of a finger MCP (mm): far
 #: enough to reach the hub tunnel entrances.
 METACARPAL_SKIN_MM = 40.0
-#: How far the rod continues into the hub's bore (mm) when the bore is modelled
-#: (``route_fiber_rod(..., bore_mm=BORE_LENGTH_MM)``), clamped there along the
-#: tunnel, its nodes in between held within the bore's play (`rod.BORE_PLAY_MM`)
-#: of the centerline by the wall: README.md, "The bore" (12 mm: the chord over
-#: which the 0.6 mm diametral play absorbs the tunnels' largest curvature,
-#: 1/32 mm). Robust over the ROM protocol (README.md, "The bore") but not the default
-#: yet (the data files built from the route are not regenerated for it); the default
-#: 0 clamps at the entrance, the route as before.
+#: How far the rod continues into the hub's bore (mm), the default of
+#: `route_fiber_rod`'s ``bore_mm``: clamped there along the tunnel, in between
+#: the rod's curve held within the bore's play (`rod.BORE_PLAY_MM`) of the
+#: centerline by the wall: README.md, "The bore" (12 mm: the chord over which
+#: the 0.6 mm diametral play absorbs the tunnels' largest curvature, 1/32 mm).
+#: ``bore_mm=0`` clamps the rod rigidly at the entrance along the tunnel (the
+#: world before glove 1.1.3, bit-identical to it).
 BORE_LENGTH_MM = 12.0
 #: Spacing of the bore's wall points along the centerline (mm): finer than the
 #: rod's segments, so the polyline cannot pass between two of them.
@@ -122,11 +124,13 @@ def route_fiber(
     previous: FiberRoute | None = None,
     *,
     model: RouteModel = "rod",
+    bore_mm: float = BORE_LENGTH_MM,
 ) -> FiberRoute:
     """The fiber of ``digit`` for a posed hand (``pose`` computed in the hub frame).
 
-    ``model="rod"`` (the simulated world): the elastic rod, `route_fiber_rod`;
-    ``previous`` is this digit's route at the previous frame, its warm start.
+    ``model="rod"`` (the simulated world): the elastic rod, `route_fiber_rod`
+    (``bore_mm`` into the hub's bore); ``previous`` is this digit's route at
+    the previous frame, its warm start.
     ``"spline"``: the spline through the rest loops (`route_fiber_spline`,
     ``previous`` unused), the world in which the IK's and the loop-marker
     estimators' model (the fiber passes through the loop locators) holds
@@ -136,7 +140,7 @@ def route_fiber(
         return route_fiber_spline(pose, digit, tunnel, fiber)
     if model != "rod":
         raise ValueError(f"route model {model!r}: expected 'rod' or 'spline'")
-    return route_fiber_rod(pose, digit, tunnel, fiber, previous)
+    return route_fiber_rod(pose, digit, tunnel, fiber, previous, bore_mm=bore_mm)
 
 
 def route_fiber_rod(
@@ -146,7 +150,7 @@ def route_fiber_rod(
     fiber: FiberSpec,
     previous: FiberRoute | None = None,
     *,
-    bore_mm: float = 0.0,
+    bore_mm: float = BORE_LENGTH_MM,
 ) -> FiberRoute:
     """The fiber of ``digit`` as an elastic rod (``pose`` computed in the hub frame).
 
@@ -160,8 +164,8 @@ def route_fiber_rod(
     and is clamped there along the tunnel's centerline; inside the bore its
     nodes keep within the bore's play of the centerline (the wall points,
     `rod.RodProblem.walls`), so the tube tilts at the mouth instead of
-    leaving it along the tunnel (default 0: clamped at the entrance; the bore
-    model, :data:`BORE_LENGTH_MM`, costs about 1.6x as much: README.md).
+    leaving it along the tunnel (default :data:`BORE_LENGTH_MM`; ``bore_mm=0``
+    clamps it rigidly at the entrance, about 1.6x cheaper: README.md).
     Past the rod's end the fiber follows the tunnel's interpolant. Cost: one
     rod solve (about 45 free nodes, O(nodes) work per Levenberg-Marquardt
     iteration) and the resampling;

@@ -208,7 +208,7 @@ def test_rod_tilts_in_the_bore_without_a_curvature_jump_at_the_entrance(flexion:
     """The rod runs on into the hub's bore (clamped deeper along the tunnel): inside, it keeps
     within the bore's play of the centerline (plus the wall's compliance), and its 1 mm
     curvature has no jump at the entrance (measured: at most 7 1/m between 1 mm samples);
-    clamped rigidly at the entrance (``bore_mm=0``, the default) the middle finger's jumps
+    clamped rigidly at the entrance (``bore_mm=0``) the middle finger's jumps
     by about 57 1/m there at rest."""
     glove = load_glove()
     p = glove.hub.placement
