@@ -66,7 +66,7 @@ from fiberhand.fiberpath.spline_route import (
     _wrapped_spline,
     route_fiber_spline,
 )
-from fiberhand.glove import FiberSpec, HubPlacement, TunnelSpec
+from fiberhand.glove import HUB_BORE_LENGTH_MM, FiberSpec, HubPlacement, TunnelSpec
 from fiberhand.handmodel import DIGITS, LOCATOR_INDEX, N_PARAMETERS, HandPose
 
 #: How the simulated fiber lies: the elastic rod (the world) or the spline through
@@ -82,13 +82,12 @@ WARM_DEPTH_MM = 0.05
 #: enough to reach the hub tunnel entrances.
 METACARPAL_SKIN_MM = 40.0
 #: How far the rod continues into the hub's bore (mm), the default of
-#: `route_fiber_rod`'s ``bore_mm``: clamped there along the tunnel, in between
-#: the rod's curve held within the bore's play (`rod.BORE_PLAY_MM`) of the
-#: centerline by the wall: README.md, "The bore" (12 mm: the chord over which
-#: the 0.6 mm diametral play absorbs the tunnels' largest curvature, 1/32 mm).
-#: ``bore_mm=0`` clamps the rod rigidly at the entrance along the tunnel (the
-#: world before glove 1.1.3, bit-identical to it).
-BORE_LENGTH_MM = 12.0
+#: `route_fiber_rod`'s ``bore_mm``: the hub's bore (`glove.HUB_BORE_LENGTH_MM`),
+#: clamped there along the tunnel, in between the rod's curve held within the
+#: bore's play (`rod.BORE_PLAY_MM`) of the centerline by the wall: README.md,
+#: "The bore". ``bore_mm=0`` clamps the rod rigidly at the entrance along the
+#: tunnel (the world before glove 1.1.3, bit-identical to it).
+BORE_LENGTH_MM = HUB_BORE_LENGTH_MM
 #: Spacing of the bore's wall points along the centerline (mm): finer than the
 #: rod's segments, so the polyline cannot pass between two of them.
 BORE_WALL_STEP_MM = 1.0

@@ -2,6 +2,7 @@
 
 from fiberhand.glove.description import (
     DIGITS,
+    HUB_BORE_LENGTH_MM,
     FiberSpec,
     Glove,
     GloveFormatError,
@@ -15,6 +16,7 @@ from fiberhand.glove.description import (
 
 __all__ = [
     "DIGITS",
+    "HUB_BORE_LENGTH_MM",
     "FiberSpec",
     "Glove",
     "GloveFormatError",

@@ -36,6 +36,13 @@ DIGITS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "pinky")
 SCHEMA = "fiberhand.glove"
 SUPPORTED_MAJOR = 1
 DEFAULT_FILE = "glove_v1.json"
+#: Length of a hub tunnel's bore next to its entrance over which the tube may
+#: tilt within the bore's play (mm), a property of the hub's design shared by
+#: the simulated world (the rod's clamp, `fiberpath.route`) and the
+#: registration (what it takes as known): the chord over which the bore's
+#: 0.6 mm diametral play (1 mm bore, 0.4 mm tube) absorbs the tunnels'
+#: largest curvature, 1/32 mm: sqrt(8 x 32 x 0.6) = 12.4, rounded to 12.
+HUB_BORE_LENGTH_MM = 12.0
 
 FloatArray = NDArray[np.float64]
 

@@ -65,9 +65,14 @@ def _measure(points: np.ndarray, roll_rad: float, fiber: FiberSpec = FIBER) -> n
 
 
 def _place(k: np.ndarray, valid: np.ndarray, tunnel: TunnelSpec, fiber: FiberSpec = FIBER,
-           **kwargs: float) -> HubShape:
-    return fiber_in_hub(k, valid, fiber, tunnel, register_gratings(k, valid, fiber, tunnel),
-                        **kwargs)
+           *, bore: bool = False, **kwargs: float) -> HubShape:
+    """``bore=False``: the synthetic fibers, which follow the tunnel to its entrance (no bore);
+    True: the glove's defaults (the bore), for the rod routes."""
+    if bore:
+        return fiber_in_hub(k, valid, fiber, tunnel, register_gratings(k, valid, fiber, tunnel),
+                            **kwargs)
+    reg = register_gratings(k, valid, fiber, tunnel, entrance_margin_mm=END_MARGIN_MM)
+    return fiber_in_hub(k, valid, fiber, tunnel, reg, bore_mm=0.0, **kwargs)
 
 
 @pytest.mark.parametrize("digit", DIGITS)
@@ -129,18 +134,18 @@ def test_rod_route_inside_the_tunnel_is_exact(digit: str) -> None:
     # sanity: 2.5-35 mm at this pose with 26 gratings (Algorithm 1: 3.1-41 mm).
     truth, start = _rod_route(digit)
     table = build_tunnel_table(GLOVE.tunnel(digit), 3)
-    res = _place(_measure(truth, 1.0), _all_valid(), table)  # type: ignore[arg-type]
+    res = _place(_measure(truth, 1.0), _all_valid(), table, bore=True)  # type: ignore[arg-type]
     assert res.ok, res.message
     slide = abs(res.start_index_mm - start)
     assert slide < 0.1
-    n_in = math.floor(res.entrance_index_mm) + 1
+    n_in = math.floor(res.held_index_mm) + 1
     error = np.linalg.norm(res.fiber_hub_mm - truth, axis=1)
     assert error[:n_in].max() < slide + 1e-3
     assert error[-1] < 50.0
     # With a grating every 1 mm (and no margin) the spike is sampled: the 1 mm Bishop
     # steps through it leave 0.4-3.1 mm at the tip (measured).
     dense = _place(_measure(truth, 1.0, DENSE), _all_valid(DENSE), table, DENSE,  # type: ignore[arg-type]
-                   margin_mm=0.0)
+                   bore=True, margin_mm=0.0)
     assert np.linalg.norm(dense.fiber_hub_mm[-1] - truth[-1]) < 4.0
 
 
@@ -167,7 +172,7 @@ def test_gratings_inside_or_near_the_entrance_do_not_shape_the_free_part() -> No
     np.testing.assert_array_equal(base.free_gratings, ~ignored)
     garbage = k.copy()
     garbage[ignored] += 0.05  # would wreck a spline through them
-    res = fiber_in_hub(garbage, _all_valid(), FIBER, tunnel, base.registration)  # type: ignore[arg-type]
+    res = fiber_in_hub(garbage, _all_valid(), FIBER, tunnel, base.registration, bore_mm=0.0)  # type: ignore[arg-type]
     np.testing.assert_array_equal(res.fiber_hub_mm, base.fiber_hub_mm)
 
 
@@ -182,7 +187,7 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
     # A lost grating inside the tunnel changes nothing.
     valid = _all_valid()
     valid[20] = False
-    inside = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg)
+    inside = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg, bore_mm=0.0)
     assert inside.status == "ok"
     np.testing.assert_array_equal(inside.fiber_hub_mm, full.fiber_hub_mm)
     # A lost free grating: the same as its value filled by the not-a-knot spline through
@@ -190,7 +195,7 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
     lost = int(free[3])
     valid = _all_valid()
     valid[lost] = False
-    res = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg)
+    res = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg, bore_mm=0.0)
     assert res.status == "interpolated" and str(lost) in res.message
     np.testing.assert_array_equal(res.missing_gratings, ~valid)
     a = FIBER.grating_arclength_mm
@@ -202,7 +207,7 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
     spline = CubicSpline(x[order], np.vstack([entrance, k[keep]])[order], bc_type="not-a-knot")
     filled = k.copy()
     filled[lost] = spline(a[lost])
-    np.testing.assert_allclose(fiber_in_hub(filled, _all_valid(), FIBER, tunnel, reg).fiber_hub_mm,
+    np.testing.assert_allclose(fiber_in_hub(filled, _all_valid(), FIBER, tunnel, reg, bore_mm=0.0).fiber_hub_mm,
                                res.fiber_hub_mm, atol=1e-9)
     # The policy of reconstruct_shape over the free gratings: two distal ones, 4 adjacent,
     # more than a third.
@@ -210,8 +215,8 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
                          (free[::2], "more than 33%")):
         valid = _all_valid()
         valid[lose] = False
-        bad = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg)
-        assert not bad.ok and needle in bad.message and "past the tunnel entrance" in bad.message
+        bad = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg, bore_mm=0.0)
+        assert not bad.ok and needle in bad.message and "past the tunnel's held point" in bad.message
         assert np.all(np.isnan(bad.fiber_hub_mm))
 
 
@@ -231,6 +236,8 @@ def test_failures_are_returned_not_raised() -> None:
         (k, _all_valid(), off, {}, "not on the fiber"),
         (nan_free, _all_valid(), good, {}, "non-finite"),
         (k, _all_valid(), good, {"margin_mm": -1.0}, "margin_mm"),
+        (k, _all_valid(), good, {"bore_mm": -1.0}, "bore_mm"),
+        (k, _all_valid(), good, {"bore_mm": 500.0}, "tunnel"),
     ]
     for kk, valid, reg, kwargs, needle in cases:
         res = fiber_in_hub(kk, valid, FIBER, tunnel, reg, **kwargs)  # type: ignore[arg-type]
@@ -245,7 +252,7 @@ def test_registrar_windows_and_equals_the_full_search() -> None:
     for n, j0 in enumerate(range(20, 41)):  # 1 mm of slide per 60 Hz frame
         k = _measure(_fiber(tunnel, j0), 0.5)
         res = reg.register_curvature(k, _all_valid(), n * FRAME_S)
-        full = _place(k, _all_valid(), tunnel)
+        full = _place(k, _all_valid(), tunnel, bore=True)  # the registrar's defaults
         assert res.ok and res.registration is not None
         assert res.registration.windowed == (n > 0)
         assert res.start_index_mm == full.start_index_mm == j0
@@ -284,7 +291,7 @@ def test_registrar_from_wavelengths() -> None:
     res = GratingRegistrar(table, FIBER).register(wl, 0.0)
     valid = _all_valid()
     valid[5] = False
-    ref = _place(np.where(valid[:, None], k, np.nan), valid, tunnel)
+    ref = _place(np.where(valid[:, None], k, np.nan), valid, tunnel, bore=True)
     assert res.status == ref.status == "interpolated"
     assert res.start_index_mm == ref.start_index_mm == 100.0
     np.testing.assert_allclose(res.fiber_hub_mm, ref.fiber_hub_mm, atol=1e-6)
