@@ -18,7 +18,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from fiberhand.fiberpath import root_for_placement, route_fiber
-from fiberhand.glove import FiberSpec, TunnelSpec
+from fiberhand.glove import HUB_BORE_LENGTH_MM, FiberSpec, TunnelSpec
 from fiberhand.glove.description import DIGITS, load_glove
 from fiberhand.handmodel import forward, neutral_pose, scale_hand
 from fiberhand.registration import (
@@ -147,6 +147,26 @@ def test_rod_route_inside_the_tunnel_is_exact(digit: str) -> None:
     dense = _place(_measure(truth, 1.0, DENSE), _all_valid(DENSE), table, DENSE,  # type: ignore[arg-type]
                    bore=True, margin_mm=0.0)
     assert np.linalg.norm(dense.fiber_hub_mm[-1] - truth[-1]) < 4.0
+
+
+@pytest.mark.parametrize("digit", DIGITS)
+def test_the_bore_is_measured_not_assumed(digit: str) -> None:
+    # The rod tilts in the bore's last 12 mm (fiberpath, "The bore"). Taking the
+    # centerline to the entrance (and matching the bore's gratings) turns that tilt into
+    # the tip; measured at this pose, tip mm bore-aware / centerline: thumb 1.09 / 12.2,
+    # index 3.20 / 5.50, middle 2.96 / 7.31, ring 2.48 / 11.5, pinky 3.99 / 6.86; slide
+    # 0.013-0.022 / 0.013-1.08.
+    truth, start = _rod_route(digit)
+    table = build_tunnel_table(GLOVE.tunnel(digit), 3)
+    k = _measure(truth, 1.0)
+    aware = _place(k, _all_valid(), table, bore=True)  # type: ignore[arg-type]
+    centerline = _place(k, _all_valid(), table)  # type: ignore[arg-type]
+    assert aware.ok and centerline.ok
+    assert aware.held_index_mm == pytest.approx(
+        aware.entrance_index_mm - HUB_BORE_LENGTH_MM / FIBER.spacing_mm, abs=0.05)
+    assert abs(aware.start_index_mm - start) < 0.05
+    tip = [np.linalg.norm(r.fiber_hub_mm[-1] - truth[-1]) for r in (aware, centerline)]
+    assert tip[0] < 0.7 * tip[1], tip
 
 
 def test_rolling_the_fiber_frame_leaves_the_hub_fiber() -> None:
