@@ -224,8 +224,8 @@ def register_gratings(
     left out; those in the ``outlet_run_mm`` (:data:`OUTLET_RUN_MM`) before
     the outlet count, against zero curvature. ``entrance_margin_mm=margin_mm,
     outlet_run_mm=0`` is the match over the whole tunnel alone, for a fiber
-    that follows the tunnel to both ends and is curved outside it. Ties in cost go to the lowest start, as in
-    Algorithm 1.
+    that follows the tunnel to both ends and is curved outside it. Ties in
+    cost go to the lowest start, as in Algorithm 1.
 
     Failures are returned as ``status="failed"``, never raised: wrong
     shapes, a valid grating with a non-finite value, fewer than

@@ -21,6 +21,8 @@ from fiberhand.glove.description import DIGITS, load_glove
 from fiberhand.handmodel import forward, neutral_pose, scale_hand
 from fiberhand.registration import (
     MIN_GRATINGS,
+    GratingRegistration,
+    TunnelTable,
     build_tunnel_table,
     register_gratings,
     tunnel_bishop,
@@ -35,10 +37,15 @@ FIBER = GLOVE.fiber
 ALL_VALID = np.ones(FIBER.n_gratings, dtype=bool)
 # The candidate grid is 0.1 mm: an integer start lies on it, any other within 0.05.
 SLIDE_TOL_MM = 0.1
-#: The match over the whole tunnel alone: these tests' fibers follow the tunnel to both
-#: ends and curve outside it (``extend_polyline``), which the glove's own bore and
+#: `_whole`: the match over the whole tunnel alone. These tests' fibers follow the tunnel
+#: to both ends and curve outside it (``extend_polyline``), which the glove's own bore and
 #: straight outlet run (the defaults) do not.
-WHOLE: dict[str, float] = {"entrance_margin_mm": END_MARGIN_MM, "outlet_run_mm": 0.0}
+
+
+def _whole(k: np.ndarray, valid: np.ndarray, tunnel: TunnelSpec | TunnelTable,
+           window: tuple[float, float] | None = None) -> GratingRegistration:
+    return register_gratings(k, valid, FIBER, tunnel, window=window,
+                             entrance_margin_mm=END_MARGIN_MM, outlet_run_mm=0.0)
 
 
 def _n1(points: np.ndarray, roll_rad: float) -> np.ndarray:
@@ -91,8 +98,7 @@ def test_synthetic_tunnel_start_and_roll_come_back(n_tunnel: int) -> None:
     for j0 in [lo, (lo + hi) // 2 + 3, hi]:
         fiber_pts = tunnel.fiber_hub(j0)
         roll = rng.uniform(-math.pi, math.pi)
-        res = register_gratings(_measure(fiber_pts, _n1(fiber_pts, roll)), ALL_VALID, FIBER, spec,
-                                **WHOLE)
+        res = _whole(_measure(fiber_pts, _n1(fiber_pts, roll)), ALL_VALID, spec)
         assert res.ok, res.message
         assert abs(res.start_index_mm - j0) < 1e-9  # on the grid, and the exact answer
         assert res.cost_per_mm < 2e-5
@@ -109,11 +115,9 @@ def test_rolling_the_fiber_frame_moves_the_roll_by_the_same_angle() -> None:
     tunnel = SyntheticTunnel(70, seed=11)
     spec = _synthetic_spec(tunnel)
     fiber_pts = tunnel.fiber_hub(60)
-    base = register_gratings(_measure(fiber_pts, _n1(fiber_pts, 0.0)), ALL_VALID, FIBER, spec,
-                            **WHOLE)
+    base = _whole(_measure(fiber_pts, _n1(fiber_pts, 0.0)), ALL_VALID, spec)
     for alpha in np.random.default_rng(5).uniform(-math.pi, math.pi, 6):
-        res = register_gratings(_measure(fiber_pts, _n1(fiber_pts, alpha)), ALL_VALID, FIBER, spec,
-                                **WHOLE)
+        res = _whole(_measure(fiber_pts, _n1(fiber_pts, alpha)), ALL_VALID, spec)
         assert res.start_index_mm == base.start_index_mm == 60.0
         assert abs(_wrap(res.roll_rad - base.roll_rad - alpha)) < 1e-6
 
@@ -126,7 +130,7 @@ def test_real_tunnels_at_known_starts_under_random_roll(digit: str) -> None:
     for j0 in [lo, (lo + hi) // 2, hi]:
         fiber_pts = extend_polyline(tunnel.points_mm, j0)
         k = _measure(fiber_pts, _n1(fiber_pts, rng.uniform(-math.pi, math.pi)))
-        res = register_gratings(k, ALL_VALID, FIBER, tunnel, **WHOLE)
+        res = _whole(k, ALL_VALID, tunnel)
         assert res.ok, res.message
         assert abs(res.start_index_mm - j0) < SLIDE_TOL_MM, (digit, j0, res.start_index_mm)
         assert res.n_gratings >= MIN_GRATINGS
@@ -153,13 +157,13 @@ def test_lost_gratings_are_left_out() -> None:
     k = _measure(fiber_pts, _n1(fiber_pts, 0.4))
     inside = np.flatnonzero((FIBER.grating_arclength_mm > j0 + 3)
                             & (FIBER.grating_arclength_mm < j0 + tunnel.n_points - 4))
-    full = register_gratings(k, ALL_VALID, FIBER, tunnel, **WHOLE)
+    full = _whole(k, ALL_VALID, tunnel)
     rng = np.random.default_rng(2)
     for n_lost in range(1, inside.size - MIN_GRATINGS + 1):
         valid = ALL_VALID.copy()
         valid[rng.choice(inside, n_lost, replace=False)] = False
         lost = np.where(valid[:, None], k, np.nan)  # a lost peak reads NaN
-        res = register_gratings(lost, valid, FIBER, tunnel, **WHOLE)
+        res = _whole(lost, valid, tunnel)
         assert res.ok, res.message
         assert abs(res.start_index_mm - j0) < SLIDE_TOL_MM
         assert res.n_gratings == full.n_gratings - n_lost
@@ -180,7 +184,7 @@ def test_slide_error_grows_smoothly_with_noise() -> None:
             k = _measure(fiber_pts, _n1(fiber_pts, 2.0))
             for _ in range(15):
                 noisy = k + rng.normal(0.0, sigma, k.shape)
-                res = register_gratings(noisy, ALL_VALID, FIBER, tunnel, **WHOLE)
+                res = _whole(noisy, ALL_VALID, tunnel)
                 assert res.ok, res.message
                 errors.append(abs(res.start_index_mm - j0))
         mean_error.append(float(np.mean(errors)))
@@ -198,9 +202,9 @@ def test_a_table_gives_the_specs_start_also_after_an_alignment() -> None:
     from scipy.spatial.transform import Rotation
 
     alignment = (Rotation.from_rotvec([0.02, -0.03, 0.01]).as_matrix(), np.array([0.5, -0.2, 0.3]))
-    res_spec = register_gratings(k, ALL_VALID, FIBER, tunnel, **WHOLE)
+    res_spec = _whole(k, ALL_VALID, tunnel)
     for table in (build_tunnel_table(tunnel, 3), build_tunnel_table(tunnel, 3, alignment)):
-        res = register_gratings(k, ALL_VALID, FIBER, table, **WHOLE)
+        res = _whole(k, ALL_VALID, table)
         assert res.ok and res.start_index_mm == res_spec.start_index_mm == 30.0
         assert res.searched_range == (float(tunnel.search_range[0]), float(tunnel.search_range[1]))
 
@@ -209,11 +213,11 @@ def test_window_narrows_the_search() -> None:
     tunnel = GLOVE.tunnel("index")
     fiber_pts = extend_polyline(tunnel.points_mm, 50)
     k = _measure(fiber_pts, _n1(fiber_pts, 0.0))
-    res = register_gratings(k, ALL_VALID, FIBER, tunnel, window=(45.0, 55.0), **WHOLE)
+    res = _whole(k, ALL_VALID, tunnel, window=(45.0, 55.0))
     assert res.ok and res.windowed and res.start_index_mm == 50.0
     assert res.starts_mm[0] == pytest.approx(45.0) and res.starts_mm[-1] == pytest.approx(55.0)
     assert res.cost.shape == res.starts_mm.shape == res.gratings_used.shape
-    off = register_gratings(k, ALL_VALID, FIBER, tunnel, window=(60.0, 70.0), **WHOLE)
+    off = _whole(k, ALL_VALID, tunnel, window=(60.0, 70.0))
     assert off.ok and off.start_index_mm >= 60.0  # the window's best, not the truth
     assert off.cost_per_mm > 10 * res.cost_per_mm
 

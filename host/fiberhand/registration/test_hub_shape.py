@@ -207,7 +207,8 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
     # A lost grating inside the tunnel changes nothing.
     valid = _all_valid()
     valid[20] = False
-    inside = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg, bore_mm=0.0)
+    inside = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg,
+                          bore_mm=0.0)
     assert inside.status == "ok"
     np.testing.assert_array_equal(inside.fiber_hub_mm, full.fiber_hub_mm)
     # A lost free grating: the same as its value filled by the not-a-knot spline through
@@ -227,7 +228,8 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
     spline = CubicSpline(x[order], np.vstack([entrance, k[keep]])[order], bc_type="not-a-knot")
     filled = k.copy()
     filled[lost] = spline(a[lost])
-    np.testing.assert_allclose(fiber_in_hub(filled, _all_valid(), FIBER, tunnel, reg, bore_mm=0.0).fiber_hub_mm,
+    np.testing.assert_allclose(fiber_in_hub(filled, _all_valid(), FIBER, tunnel, reg,
+                                            bore_mm=0.0).fiber_hub_mm,
                                res.fiber_hub_mm, atol=1e-9)
     # The policy of reconstruct_shape over the free gratings: two distal ones, 4 adjacent,
     # more than a third.
@@ -235,8 +237,10 @@ def test_lost_gratings_are_bridged_like_reconstruct_shape_then_fail() -> None:
                          (free[::2], "more than 33%")):
         valid = _all_valid()
         valid[lose] = False
-        bad = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg, bore_mm=0.0)
-        assert not bad.ok and needle in bad.message and "past the tunnel's held point" in bad.message
+        bad = fiber_in_hub(np.where(valid[:, None], k, np.nan), valid, FIBER, tunnel, reg,
+                           bore_mm=0.0)
+        assert not bad.ok and needle in bad.message
+        assert "past the tunnel's held point" in bad.message
         assert np.all(np.isnan(bad.fiber_hub_mm))
 
 

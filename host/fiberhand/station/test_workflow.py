@@ -28,9 +28,12 @@ from fiberhand.station.workflow import alignment_uncertainty_mm, read_calibratio
 
 GLOVE_ID = "FH-L1-0007"
 STATION_KEY = bytes(range(7, 39))
-#: The 4 s test capture pins the thumb's tunnel down to about 4 mm (1-sigma) only: the
-#: passing run allows that; the default (1 mm) fails it as ill-conditioned (below).
-LOOSE_SIGMA = "max_alignment_sigma_mm=5"
+#: The 4 s test capture (the fist alone) pins the tunnels down to 0.4-2.8 mm (1-sigma)
+#: only, and its estimates move them 3.4-17 mm: the passing run allows 5 mm of sigma and
+#: 4 mm of move (middle and ring then apply); the defaults (1 mm, 3 mm) fail it as
+#: ill-conditioned with nothing applied (below). These tests are about the workflow on
+#: a PASS, not the estimate (the demo measures that).
+LOOSE = ("max_alignment_sigma_mm=5", "tunnel_displacement_mm=4")
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +47,7 @@ def factory(captures: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
         status = main(["calibrate", "factory", "--glove", str(captures["a"]), "--mocap",
                        str(captures["a_c3d"]), "--glove-id", GLOVE_ID, "--station-id", "ST-7",
                        "--out", str(out / "calib.pb"), "--report", str(out / "report.json"),
-                       "--rejected-out", str(out / "rejected.pb"), "--limits", LOOSE_SIGMA])
+                       "--rejected-out", str(out / "rejected.pb"), "--limits", *LOOSE])
     return out, status, so.getvalue(), se.getvalue()
 
 
