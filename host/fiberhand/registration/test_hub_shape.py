@@ -306,6 +306,23 @@ def test_registrar_resets_on_gap_time_backwards_and_failure() -> None:
     assert reg.counters.relocks == reg.counters.relock_checks == 0
 
 
+def test_registrar_relocks_when_the_fiber_slides_past_its_window() -> None:
+    # 15 mm of slide in one frame (a recorded motion's glitch): the window [12, 28] mm
+    # cannot hold the truth; its winner sits on the edge, and the full search moves it.
+    tunnel = GLOVE.tunnel("index")
+    near, far = _measure(_fiber(tunnel, 20), 0.0), _measure(_fiber(tunnel, 35), 0.0)
+    for relock in (True, False):
+        reg = GratingRegistrar(tunnel, FIBER, relock=relock)
+        assert reg.register_curvature(near, _all_valid(), 0.0).start_index_mm == 20.0
+        res = reg.register_curvature(far, _all_valid(), FRAME_S)
+        assert res.ok and res.registration is not None
+        if relock:
+            assert res.start_index_mm == 35.0 and not res.registration.windowed
+            assert reg.counters.relocks == reg.counters.relock_checks == 1
+        else:
+            assert res.start_index_mm <= 28.0 and reg.counters.relock_checks == 0
+
+
 def test_registrar_from_wavelengths() -> None:
     tunnel = GLOVE.tunnel("pinky")
     table = build_tunnel_table(tunnel, 3)

@@ -23,7 +23,12 @@ lock is found within half a second) and at once when the windowed misfit
 jumps above `RELOCK_JUMP` times its running level; the full search's answer
 replaces the window's when it lies outside the window and its Kabsch SSR is
 below `RELOCK_SSR_RATIO` of the window's (near-ties keep the lock, so the
-answer does not flip between equal minima).
+answer does not flip between equal minima). `GratingRegistrar` relocks the
+same way by default (its full search costs about what a windowed one does),
+on the squared residual RMS, and also when the window's winner lies on the
+window's edge (the true start may be past it): a recorded motion whose
+fiber slides 8 mm in one frame left the ring's window 4-31 mm off for 70
+frames without it.
 """
 
 from __future__ import annotations
@@ -35,7 +40,11 @@ from typing import Generic, TypeVar
 from numpy.typing import ArrayLike
 
 from fiberhand.glove import FiberSpec, TunnelSpec
-from fiberhand.registration.gratings import register_gratings, tunnel_points_and_range
+from fiberhand.registration.gratings import (
+    GratingRegistration,
+    register_gratings,
+    tunnel_points_and_range,
+)
 from fiberhand.registration.hub_shape import HubShape, failed_hub_shape, fiber_in_hub
 from fiberhand.registration.register import RegistrationResult, failed_result, register_fiber
 from fiberhand.registration.tables import TunnelTable
@@ -249,8 +258,9 @@ class GratingRegistrar(_WindowedTracker[float]):
     :func:`fiber_in_hub`. The window and its resets are
     :class:`FiberRegistrar`'s (gap > ``reset_gap_s``, time going backwards,
     a failed frame, which includes a frame whose registration succeeded but
-    whose free part failed the lost-grating policy). ``counters.relock_*``
-    stay 0: there is no relock here.
+    whose free part failed the lost-grating policy). ``relock`` (on by
+    default): the full search beside the window (module docstring), counted
+    in ``counters.relock_*``.
     """
 
     def __init__(
@@ -259,11 +269,22 @@ class GratingRegistrar(_WindowedTracker[float]):
         fiber: FiberSpec,
         window_half_width_mm: float = MAX_SLIDE_MM_PER_FRAME,
         reset_gap_s: float = RESET_GAP_S,
+        *,
+        relock: bool = True,
     ) -> None:
         _, lo, hi = tunnel_points_and_range(tunnel)
         super().__init__((lo, hi), float(window_half_width_mm), reset_gap_s)
         self.tunnel = tunnel
         self.fiber = fiber
+        self.relock = bool(relock)
+        self._since_check = 0
+        self._misfit_level = math.nan
+
+    def reset(self) -> None:
+        """Drop the temporal state; the next frame does a full search."""
+        super().reset()
+        self._since_check = 0
+        self._misfit_level = math.nan
 
     def register(self, wavelengths_pm: ArrayLike, timestamp_s: float) -> HubShape:
         """One frame of wavelengths (3, n_gratings) pm, NaN for a lost peak.
@@ -291,6 +312,37 @@ class GratingRegistrar(_WindowedTracker[float]):
         if not timed:
             return failed_hub_shape(f"timestamp {timestamp_s!r} is not finite", self.fiber)
         reg = register_gratings(k1k2, valid, self.fiber, self.tunnel, window=window)
+        if window is not None and reg.ok and self.relock:
+            reg = self._checked(k1k2, valid, reg)
         result = fiber_in_hub(k1k2, valid, self.fiber, self.tunnel, reg)
         self._end_frame(result.ok, result.start_index_mm, timestamp_s)
         return result
+
+    def _checked(self, k1k2: ArrayLike, valid: ArrayLike,
+                 windowed: GratingRegistration) -> GratingRegistration:
+        """The window's answer, or the full search's when it shows the window on a wrong minimum.
+
+        Cost: one full-range `register_gratings` every `RELOCK_PERIOD_FRAMES`
+        windowed frames, on a misfit jump, or when the winner is on the window's edge.
+        """
+        self._since_check += 1
+        misfit = windowed.cost_per_mm ** 2
+        level = self._misfit_level
+        jumped = math.isfinite(level) and misfit > RELOCK_JUMP * level
+        self._misfit_level = (misfit if not math.isfinite(level) else
+                              level + _MISFIT_SMOOTHING * (misfit - level))
+        lo, hi = windowed.searched_range
+        edge = windowed.starts_mm[[0, -1]]
+        on_edge = bool((windowed.start_index_mm == edge[0] and lo > self.search_range[0])
+                       or (windowed.start_index_mm == edge[-1] and hi < self.search_range[1]))
+        if not (jumped or on_edge or self._since_check >= RELOCK_PERIOD_FRAMES):
+            return windowed
+        self._since_check = 0
+        self.counters.relock_checks += 1
+        full = register_gratings(k1k2, valid, self.fiber, self.tunnel)
+        outside = full.ok and not lo <= full.start_index_mm <= hi
+        if outside and full.cost_per_mm ** 2 < RELOCK_SSR_RATIO * misfit:
+            self.counters.relocks += 1
+            self._misfit_level = full.cost_per_mm ** 2
+            return full
+        return windowed
