@@ -110,6 +110,8 @@ class _WindowedTracker(Generic[Index]):
         self.counters = RegistrarCounters()
         self._prev_index: Index | None = None
         self._prev_time_s = math.nan
+        self._since_check = 0
+        self._misfit_level = math.nan
 
     @property
     def previous_index(self) -> Index | None:
@@ -120,6 +122,28 @@ class _WindowedTracker(Generic[Index]):
         """Drop the temporal state; the next frame does a full search."""
         self._prev_index = None
         self._prev_time_s = math.nan
+        self._since_check = 0
+        self._misfit_level = math.nan
+
+    def _relock_due(self, misfit: float, on_edge: bool = False) -> bool:
+        """Whether a windowed frame with this ``misfit`` gets the full search beside it
+        (every `RELOCK_PERIOD_FRAMES`, on a jump above `RELOCK_JUMP` times the running
+        level, or ``on_edge``); updates the level, and counts the check when due."""
+        self._since_check += 1
+        level = self._misfit_level
+        jumped = math.isfinite(level) and misfit > RELOCK_JUMP * level
+        self._misfit_level = (misfit if not math.isfinite(level) else
+                              level + _MISFIT_SMOOTHING * (misfit - level))
+        if not (jumped or on_edge or self._since_check >= RELOCK_PERIOD_FRAMES):
+            return False
+        self._since_check = 0
+        self.counters.relock_checks += 1
+        return True
+
+    def _relocked(self, misfit: float) -> None:
+        """Count a relock whose answer has ``misfit``: the level restarts from it."""
+        self.counters.relocks += 1
+        self._misfit_level = misfit
 
     def next_window(self, timestamp_s: float) -> tuple[Index, Index] | None:
         """The window the next frame at ``timestamp_s`` would search (None = full range).
@@ -201,14 +225,6 @@ class FiberRegistrar(_WindowedTracker[int]):
         super().__init__(table.search_range, int(window_half_width), reset_gap_s)
         self.table = table
         self.relock = bool(relock)
-        self._since_check = 0
-        self._misfit_level = math.nan
-
-    def reset(self) -> None:
-        """Drop the temporal state; the next frame does a full search."""
-        super().reset()
-        self._since_check = 0
-        self._misfit_level = math.nan
 
     def register(self, points: ArrayLike, timestamp_s: float) -> RegistrationResult:
         """Register one frame taken at ``timestamp_s`` (seconds, any epoch).
@@ -230,21 +246,13 @@ class FiberRegistrar(_WindowedTracker[int]):
         Cost: one full-range `register_fiber` every `RELOCK_PERIOD_FRAMES`
         windowed frames, or on a misfit jump.
         """
-        self._since_check += 1
-        level = self._misfit_level
-        jumped = math.isfinite(level) and windowed.ssr_mm2 > RELOCK_JUMP * level
-        self._misfit_level = (windowed.ssr_mm2 if not math.isfinite(level) else
-                              level + _MISFIT_SMOOTHING * (windowed.ssr_mm2 - level))
-        if not jumped and self._since_check < RELOCK_PERIOD_FRAMES:
+        if not self._relock_due(windowed.ssr_mm2):
             return windowed
-        self._since_check = 0
-        self.counters.relock_checks += 1
         full = register_fiber(points, self.table, None)
         lo, hi = windowed.searched_range
         outside = full.ok and not lo <= full.start_index <= hi
         if outside and full.ssr_mm2 < RELOCK_SSR_RATIO * windowed.ssr_mm2:
-            self.counters.relocks += 1
-            self._misfit_level = full.ssr_mm2
+            self._relocked(full.ssr_mm2)
             return full
         return windowed
 
@@ -277,14 +285,6 @@ class GratingRegistrar(_WindowedTracker[float]):
         self.tunnel = tunnel
         self.fiber = fiber
         self.relock = bool(relock)
-        self._since_check = 0
-        self._misfit_level = math.nan
-
-    def reset(self) -> None:
-        """Drop the temporal state; the next frame does a full search."""
-        super().reset()
-        self._since_check = 0
-        self._misfit_level = math.nan
 
     def register(self, wavelengths_pm: ArrayLike, timestamp_s: float) -> HubShape:
         """One frame of wavelengths (3, n_gratings) pm, NaN for a lost peak.
@@ -325,24 +325,16 @@ class GratingRegistrar(_WindowedTracker[float]):
         Cost: one full-range `register_gratings` every `RELOCK_PERIOD_FRAMES`
         windowed frames, on a misfit jump, or when the winner is on the window's edge.
         """
-        self._since_check += 1
         misfit = windowed.cost_per_mm ** 2
-        level = self._misfit_level
-        jumped = math.isfinite(level) and misfit > RELOCK_JUMP * level
-        self._misfit_level = (misfit if not math.isfinite(level) else
-                              level + _MISFIT_SMOOTHING * (misfit - level))
         lo, hi = windowed.searched_range
         edge = windowed.starts_mm[[0, -1]]
         on_edge = bool((windowed.start_index_mm == edge[0] and lo > self.search_range[0])
                        or (windowed.start_index_mm == edge[-1] and hi < self.search_range[1]))
-        if not (jumped or on_edge or self._since_check >= RELOCK_PERIOD_FRAMES):
+        if not self._relock_due(misfit, on_edge):
             return windowed
-        self._since_check = 0
-        self.counters.relock_checks += 1
         full = register_gratings(k1k2, valid, self.fiber, self.tunnel)
         outside = full.ok and not lo <= full.start_index_mm <= hi
         if outside and full.cost_per_mm ** 2 < RELOCK_SSR_RATIO * misfit:
-            self.counters.relocks += 1
-            self._misfit_level = full.cost_per_mm ** 2
+            self._relocked(full.cost_per_mm ** 2)
             return full
         return windowed
